@@ -13,12 +13,13 @@ def declare_all(reader):
     from dataclasses import replace
 
     from petscmpm.materials.base import ELASTIC_OPTIONS
+    from petscmpm.nullspace import OPTIONS as FILTER_OPTIONS
     from petscmpm.registry import Registry
     from petscmpm.simulation import core_options
 
     registry = Registry()
     reader.declare(*core_options(registry))
-    reader.declare(*ELASTIC_OPTIONS)
+    reader.declare(*ELASTIC_OPTIONS, *FILTER_OPTIONS)
     seen = {}  # option name -> [(plugin, Option)]: cases may share a name (-mms_amplitude)
     for kind in ("shapes", "materials", "steppers", "cases"):
         for name in registry.names(kind):

@@ -39,6 +39,8 @@ def core_options(registry):
         Option("mpm_final_time", "real", 0.02, "end time T [s]", minimum=0.0, strict_min=True),
         Option("mpm_max_steps", "int", 10**9, "stop after this many steps", minimum=1),
         Option("mpm_gravity", "reals", (), "gravitational acceleration vector [m/s^2]"),
+        Option("mpm_filter", "choice", "none", "particle-state filter: the null-space filter "
+               "by local QR on each cell (seed §4.2), or none", choices=("none", "nullspace")),
         Option("mpm_outside", "choice", "stop", "particles leaving the grid: stop the run "
                "naming the particle, or delete and count them", choices=OUTSIDE_POLICIES),
         Option("mpm_mass_tol", "real", 1e-12, "nodes lighter than this fraction of the "
@@ -112,6 +114,11 @@ class Simulation:
         stepper_cls = self.registry.get("steppers", get("mpm_stepper"), "mpm_stepper")
         self.stepper = stepper_cls(reader, self)
         reader.solver_allowed = getattr(self.stepper, "uses_solver", False)
+        self.filter = None
+        if get("mpm_filter") == "nullspace":
+            from petscmpm.nullspace import NullSpaceFilter
+
+            self.filter = NullSpaceFilter(reader, self)
 
         fields = core_fields(self.dim) + self.shape.fields() + self.material.fields()
         fields += self.stepper.fields() + self.case.fields()
@@ -252,6 +259,7 @@ class Simulation:
             "material": self.material.describe(),
             "stepper": self.stepper.name,
             "time_integration": self.stepper.describe(),
+            "filter": self.filter.describe() if self.filter else {"filter": "none"},
             "particles": self.particles.global_size,
             "particles_deleted": self.particles.deleted,
             "cells": self.grid.cell_count,

@@ -20,6 +20,8 @@ class ElasticBase:
     """Isotropic elasticity parameters; plane strain in 2D, uniaxial strain in 1D."""
 
     name = ""
+    # gradient-like state the null-space filter projects (petscmpm/nullspace.py)
+    filtered_state = ("F",)
 
     def __init__(self, reader, dim, given=None):
         """``given`` (from the case) fixes some of E, nu, density; their -mpm_ options are

@@ -50,6 +50,7 @@ def _energy(vol0, eps, stress):
 class LinearElastic(ElasticBase):
     name = "linear_elastic"
     small_strain = True  # the implicit internal force uses sigma itself (no P_Delta)
+    filtered_state = ("strain", "F")
 
     def fields(self):
         return [("strain", self.dim * self.dim, REAL)]

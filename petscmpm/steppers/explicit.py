@@ -331,6 +331,9 @@ class ExplicitStepper:
             cache.resize(n)
             with parts.access("x") as x:
                 sim.shape.evaluate(grid, x, cache, sim.particles)
+        if sim.filter is not None:
+            with timer("Filter"):
+                sim.filter.apply(sim, cache)
         if not self.started:
             self.start(sim, cache)
         affine_name = self.affine_field()

@@ -279,6 +279,8 @@ class ImplicitStepper:
         cache.resize(sim.particles.local_size)
         with sim.particles.access("x") as x:
             sim.shape.evaluate(grid, x, cache, sim.particles)
+        if sim.filter is not None:  # project the committed state before the solve
+            sim.filter.apply(sim, cache)
         self._H = np.zeros((0, dim * dim))
         self.state = {}
         g = sim.assembly.assemble(sim.particles, cache, mode=transfer.MASS_MOMENTUM)

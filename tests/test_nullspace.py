@@ -1,0 +1,149 @@
+"""Null-space filter (seed §4.2): noise removal, no-op without null space, affine fields,
+force neutrality and rank independence."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from mpmtest import COMM, all_true, make_sim, read_opts_file, run_case
+from petsc4py import PETSc
+
+from petscmpm import transfer
+
+WAVE = read_opts_file("wave_1d.opts")
+BOX = {"mpm_case": "mms_vibration", "mms_amplitude": 0.0, "mpm_final_time": 1e-3,
+       "mpm_filter": "nullspace"}
+
+
+def strain_of(sim):
+    f = sim.gather_fields(["strain"])
+    return COMM.bcast(f["strain"][:, 0] if f is not None else None)
+
+
+def test_filter_removes_the_wave_noise_at_two_points_per_cell():
+    # Claim (issue 6): at 2 points per cell the RMS strain error where the pulse has left
+    # (|x - L| < 0.2 m at t = 5 ms) is >= 10x smaller with the filter.  Measured: 1.35e-4
+    # without, 6.4e-6 with (21x); the remaining 6.4e-6 equals the 1-point-per-cell noise
+    # (6.6e-6), i.e. the grid's own dispersion, so the margin is not a tuning artefact.
+    # The pulse starts at x = 1 m, on the rank boundary of the 2-rank run.
+    plain = run_case({**WAVE, "mpm_filter": "none"}).summary["errors"]
+    filt = run_case(WAVE).summary["errors"]
+    ratio = plain["strain_noise_rms"] / filt["strain_noise_rms"]
+    PETSc.Sys.Print(f"\nwave noise: FLIP {plain['strain_noise_rms']:.3e}, filtered "
+                    f"{filt['strain_noise_rms']:.3e}, ratio {ratio:.1f}")
+    assert all_true(ratio >= 10.0), ratio
+
+
+def test_filter_is_a_round_off_no_op_at_one_point_per_cell():
+    # Claim: with 1 point per cell the local mapping has full column rank, no null space,
+    # so the filtered run equals the plain one to round-off (1e-12 relative on the strain
+    # after 1000 steps; measured 4e-15).
+    one = {**WAVE, "mpm_ppc": 1}
+    a = strain_of(run_case({**one, "mpm_filter": "none"}))
+    sim = run_case(one)
+    b = strain_of(sim)
+    rel = np.abs(a - b).max() / np.abs(a).max()
+    assert all_true(rel < 1e-12 and sim.filter.cells_with_null == 0), rel
+
+
+def _jittered(dim, shape):
+    """A filtered simulation whose particles were moved randomly inside their rank's cells
+    (next to the rank boundary too), with shapes evaluated at the new positions."""
+    sim = make_sim({**BOX, "mpm_dim": dim, "mpm_shape": shape, "mpm_h": 1 / 8, "mpm_ppc": 3})
+    grid = sim.grid
+    rng = np.random.default_rng(3 + COMM.rank)
+    with sim.particles.access("x", "F") as (x, F):
+        start, end = grid.owned_cells()
+        lo, hi = grid.lo + grid.h * start, grid.lo + grid.h * end
+        x[:] = np.clip(x + rng.uniform(-0.3, 0.3, x.shape) * grid.h, lo + 1e-9, hi - 1e-9)
+        F[:] += 0.02 * rng.normal(size=F.shape)  # non-uniform volumes weight the projection
+    sim.cache.resize(sim.particles.local_size)
+    with sim.particles.access("x") as x:
+        sim.shape.evaluate(grid, x, sim.cache, sim.particles)
+    return sim, rng
+
+
+def _ghost_nodes(grid):
+    """Coordinates (nodes, dim) of this rank's ghosted local nodes, x fastest."""
+    axes = [grid.lo[d] + grid.h * (grid.ghost_start[d] + np.arange(grid.ghost_size[d]))
+            for d in range(grid.dim)]
+    mesh = np.meshgrid(*axes[::-1], indexing="ij")[::-1]
+    return np.stack([m.reshape(-1) for m in mesh], axis=1)
+
+
+CASES = [(d, s) for d in (1, 2) for s in ("linear", "ugimp", "ddmp")]
+
+
+@pytest.mark.parametrize("dim,shape", CASES)
+def test_filtered_velocity_gradient_keeps_affine_fields_and_grid_gradients(dim, shape):
+    # Claims: (1) an affine velocity v = C x + b, whose gradient every shape reproduces,
+    # passes the filter unchanged: filtered L = C to round-off (1e-12 relative);
+    # (2) any grid velocity gradient L = G^T v lies in the column space, so the filter leaves
+    # it unchanged too (the projection of eq. 111 is the identity on what the grid made).
+    sim, rng = _jittered(dim, shape)
+    X = _ghost_nodes(sim.grid)
+    n = sim.particles.local_size
+    C = rng.normal(size=(dim, dim))
+    C = COMM.bcast(C)
+    worst, nulls = {}, 0
+    for what, vloc in (("affine", X @ C.T + 0.3), ("grid", rng.normal(size=X.shape))):
+        L = np.zeros((n, dim * dim))
+        transfer.velocity_gradient(sim.cache.idx, sim.cache.gw, np.ascontiguousarray(vloc), 0, L)
+        T = L.copy()
+        nulls = sim.filter.project(sim, sim.cache, T)
+        worst[what] = np.abs(T - L).max() / np.abs(L).max()
+        if what == "affine":
+            worst["affine_is_C"] = np.abs(T - C.reshape(1, -1)).max() / np.abs(C).max()
+    assert all_true(max(worst.values()) < 1e-12 and nulls > 0), (COMM.rank, worst, nulls)
+
+
+@pytest.mark.parametrize("dim,shape", CASES)
+def test_removed_part_exerts_no_nodal_force_and_projection_is_idempotent(dim, shape):
+    # Claim: the filter is the V-weighted orthogonal projection onto range(G^T): for random
+    # particle tensors T, the nodal internal force of T - P T is zero (it lay in the null
+    # space, eq. 106) and P P T = P T, both to round-off (1e-12 relative to the force of T);
+    # P T != T, so the null space is not empty.
+    sim, rng = _jittered(dim, shape)
+    n = sim.particles.local_size
+    T = rng.normal(size=(n, dim * dim))
+    PT = T.copy()
+    sim.filter.project(sim, sim.cache, PT)
+    PPT = PT.copy()
+    sim.filter.project(sim, sim.cache, PPT)
+
+    def fint(stress):
+        g = sim.assembly.assemble(sim.particles, sim.cache, stress=stress, mode=transfer.FORCES)
+        return g[:, sim.assembly.o_fint:sim.assembly.o_fint + dim].copy()
+
+    f_T, f_PT = fint(T), fint(PT)
+    scale = COMM.allreduce(np.abs(f_T).max(), op=_max())
+    df = COMM.allreduce(np.abs(f_T - f_PT).max(), op=_max()) / scale
+    idem = np.abs(PPT - PT).max() / np.abs(PT).max()
+    moved = np.abs(PT - T).max() / np.abs(T).max()
+    assert all_true(df < 1e-12 and idem < 1e-12 and moved > 0.1), (df, idem, moved)
+
+
+@pytest.mark.parametrize("shape", ["linear", "ugimp", "ddmp"])
+def test_filtered_runs_agree_on_1_and_2_ranks(shape):
+    # Claim: 1e-12 relative between 1 and 2 ranks with the filter on, in 2D at A = 0.1 where
+    # particles cross the rank boundary (migrations > 0) and cells straddle it.
+    opts = read_opts_file("mms_vibration_2d.opts")
+    opts.pop("mpm_monitor")
+    opts.update({"mms_amplitude": 0.1, "mpm_h": 1 / 16, "mpm_final_time": 0.006,
+                 "mpm_shape": shape, "mpm_filter": "nullspace"})
+    two = run_case(opts)
+    f2 = two.gather_fields(["x", "v", "stress", "F"])
+    migrated = COMM.allreduce(two.migrated)
+    worst = 0.0
+    if COMM.rank == 0:
+        f1 = run_case(opts, comm=PETSc.COMM_SELF).gather_fields(["x", "v", "stress", "F"])
+        for k in ("x", "v", "stress", "F"):
+            worst = max(worst, np.abs(f1[k] - f2[k]).max() / np.abs(f1[k]).max())
+    worst = COMM.bcast(worst)
+    assert all_true(worst < 1e-12 and migrated > 0), (worst, migrated)
+
+
+def _max():
+    from mpi4py import MPI
+
+    return MPI.MAX
