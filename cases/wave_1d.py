@@ -5,6 +5,9 @@ A bar at rest with the initial displacement and strain
 splits into two half pulses running apart at c = sqrt(E / rho):
     d(X, t)   = A/2 [exp(-50 (X - L - c t)^2) + exp(-50 (X - L + c t)^2)]        (eq. 115)
     eps(X, t) = -50 A [(X - L - c t) e_+ + (X - L + c t) e_-]                   (eq. 116)
+In 2D the same wave runs along a strip of height ``-wave_strip_height`` with rollers on
+its top and bottom (uniaxial strain, so the 1D solution holds with c the P-wave speed).
+
 The seed models half of the bar, 0 <= X <= L, with the symmetry plane at X = L.  The plane
 is traction-free (eps is odd about L, so sigma(L) = 0) while d(L, t) = A exp(-50 c^2 t^2)
 moves, so its particles would leave a grid that ends at L; this case therefore carries both
@@ -31,6 +34,8 @@ OPTIONS = (
     Option("wave_amplitude", "real", 1e-3, "amplitude A of the initial displacement [m]"),
     Option("wave_half_length", "real", 1.0, "half bar length L: the bar spans 0..2L and the "
            "pulse starts at L [m]", minimum=0.0, strict_min=True),
+    Option("wave_strip_height", "real", 0.04, "2D only: height of the strip that carries the "
+           "same wave, rollers on its top and bottom faces [m]", minimum=0.0, strict_min=True),
     Option("wave_noise_radius", "real", 0.2, "strain_noise_rms is taken over |X - L| below "
            "this [m]", minimum=0.0, strict_min=True),
 )
@@ -41,7 +46,7 @@ WIDTH = 50.0  # exponent factor of the Gaussian, eq. 113 [1/m^2]
 class Wave1D(Case):
     name = "wave_1d"
     prefix = "wave_"
-    dims = (1,)
+    dims = (1, 2)
     default_material = "linear_elastic"
 
     def __init__(self, reader, dim):
@@ -50,15 +55,21 @@ class Wave1D(Case):
         self.A = reader.get("wave_amplitude")
         self.L = reader.get("wave_half_length")
         self.radius = reader.get("wave_noise_radius")
+        self.height = reader.get("wave_strip_height") if dim == 2 else 0.0
 
     def domain(self):
-        return (0.0,), (2.0 * self.L,)
+        if self.dim == 1:
+            return (0.0,), (2.0 * self.L,)
+        return (0.0, 0.0), (2.0 * self.L, self.height)
 
     def boundary_conditions(self):
-        return {"xmin": "free", "xmax": "free"}
+        bcs = {"xmin": "free", "xmax": "free"}
+        if self.dim == 2:  # uniaxial strain: the 2D strip carries the 1D wave exactly
+            bcs.update(ymin="roller", ymax="roller")
+        return bcs
 
     def fields(self):
-        return [("X0", 1, REAL)]
+        return [("X0", self.dim, REAL)]
 
     def exact(self, sim, X, t):
         """(d, v, eps) of eq. 115-116 at reference positions X and time t."""

@@ -1,6 +1,7 @@
 """Throughput benchmark of the explicit step (not a test).
 
     python -m petscmpm.bench --particles 1e5,1e6 --shapes linear,ugimp --ranks 1,2
+    python -m petscmpm.bench --filter --particles 1e6 --shapes linear,ugimp,ddmp --ranks 1
 
 Runs options/bench_block.opts (2D elastic block, 4 particles per cell, linear elastic) for
 ``--steps`` steps at each size/shape/rank count, and prints a Markdown table of
@@ -57,9 +58,13 @@ def main(argv=None):
                     help="instead: implicit vs damped explicit column at these h (comma list)")
     ap.add_argument("--schemes", action="store_true",
                     help="instead: cost of every time-integration variant relative to USL FLIP")
+    ap.add_argument("--filter", action="store_true",
+                    help="instead: null-space filter overhead in 1D (wave_1d) and 2D (block)")
     a = ap.parse_args(argv)
     if a.schemes:
         return schemes(a)
+    if a.filter:
+        return filter_overhead(a)
     if a.column:
         return column(a)
     print("| shape | particles | ranks | particle-steps/s | per core | efficiency | "
@@ -98,6 +103,32 @@ def column(a):
                    if "newton_iterations" in ti else "-")
             print(f"| {h:g} | {s['particles']} | {name} | {s['steps']} | {its} | "
                   f"{s['errors']['stress_normalised']:.4g} | {s['wall_time_s']:.3g} |",
+                  flush=True)
+
+
+def filter_overhead(a):
+    """Step time with -mpm_filter nullspace (every step, every 10th) over the plain step."""
+    npart = float(a.particles.split(",")[0])
+    ranks = int(a.ranks.split(",")[0])
+    print(f"| dim | shape | particles | plain step [ms] | filtered every step [ms] | overhead "
+          f"| every 10th step: overhead | ({ranks} ranks) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for dim in (1, 2):
+        for shape in a.shapes.split(","):
+            if dim == 1:  # wave_1d: 2 points per cell on 0..2 m, CFL time step
+                h, opts, extra = 4.0 / npart, "options/wave_1d.opts", ["-mpm_dt", "0"]
+            else:
+                h, opts, extra = 1.0 / max(2, round(math.sqrt(npart / 4))), \
+                    "options/bench_block.opts", []
+            ms = []
+            for f in (["-mpm_filter", "none"], ["-mpm_filter", "nullspace"],
+                      ["-mpm_filter", "nullspace", "-mpm_filter_interval", "10"]):
+                if opts.endswith("bench_block.opts") and f[1] == "none":
+                    f = []
+                s = run(h, shape, ranks, a.steps, opts=opts, extra=[*extra, *f])
+                ms.append(1e3 * s["loop_time_s"] / max(1, s["steps"] - 1))
+            print(f"| {dim} | {shape} | {s['particles']:.3g} | {ms[0]:.1f} | {ms[1]:.1f} | "
+                  f"{100 * (ms[1] / ms[0] - 1):.0f} % | {100 * (ms[2] / ms[0] - 1):.0f} % |",
                   flush=True)
 
 

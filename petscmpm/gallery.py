@@ -2,9 +2,14 @@
 
     python -m petscmpm.gallery time-integration --ranks 2 --out docs/img
 
+    python -m petscmpm.gallery nullspace --ranks 2 --out docs/img
+
 time-integration: impact bar stress profiles at t = 0.75 L/c and energy histories, and
 colliding-disk energy histories, for FLIP, PIC, XPIC(2), APIC and generalized-alpha (both
 strain variants); prints the numbers quoted in docs/time-integration.md.
+nullspace: strain along the bar of the 1D wave (options/wave_1d.opts) at t = 5 ms for FLIP,
+PIC, both with the null-space filter, and 1 point per cell (the seed's Fig. 66-70), for
+linear, uGIMP and DDMP; prints the noise measures quoted in docs/nullspace.md.
 """
 
 from __future__ import annotations
@@ -123,13 +128,61 @@ def time_integration(a):
         fig.savefig(os.path.join(a.out, "colliding_disks_energy.png"), dpi=110)
 
 
+WAVE_VARIANTS = {
+    "FLIP, 2 ppc": ["-mpm_filter", "none"],
+    "PIC, 2 ppc": ["-mpm_filter", "none", "-mpm_velocity_update", "pic"],
+    "FLIP + filter, 2 ppc": [],
+    "PIC + filter, 2 ppc": ["-mpm_velocity_update", "pic"],
+    "FLIP, 1 ppc": ["-mpm_filter", "none", "-mpm_ppc", "1"],
+}
+
+
+def nullspace(a):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    os.makedirs(a.out, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        for shape in ("linear", "ugimp", "ddmp"):
+            fig, axes = plt.subplots(len(WAVE_VARIANTS), 1, figsize=(9, 11), sharex=True)
+            for ax, (name, extra) in zip(axes, WAVE_VARIANTS.items(), strict=True):
+                res = run("options/wave_1d.opts", [*extra, "-mpm_shape", shape], a.ranks, tmp,
+                          f"wave_{shape}_{len(extra)}_{name[:3]}", fields="strain,X0")
+                if res is None:
+                    print(f"wave {shape} {name}: failed")
+                    continue
+                s, _, h5 = res
+                X = np.ravel(last_particles(h5, "X0")[1])
+                eps = np.ravel(last_particles(h5, "strain")[1])
+                o = np.argsort(X)
+                xe = np.linspace(0.0, 2.0, 4001)
+                c, A, t = 100.0, 1e-3, s["final_time"]
+                ex = -50 * A * ((xe - 1 - c * t) * np.exp(-50 * (xe - 1 - c * t) ** 2)
+                                + (xe - 1 + c * t) * np.exp(-50 * (xe - 1 + c * t) ** 2))
+                ax.plot(xe, ex, "k-", lw=1.0, label="analytic (eq. 116)")
+                ax.plot(X[o], eps[o], ".", ms=2.0, label=name)
+                err = s["errors"]
+                ax.set_title(f"{shape}, {name}: noise rms {err['strain_noise_rms']:.2e}, "
+                             f"strain rms {err['strain_rms']:.2e}", fontsize=9)
+                ax.set_ylabel("strain")
+                ax.set_xlim(0.2, 1.8)
+                ax.legend(fontsize=7, loc="upper right")
+                print(f"wave {shape} {name}: strain_noise_rms {err['strain_noise_rms']:.3e}, "
+                      f"strain_rms {err['strain_rms']:.3e}, loop {s['loop_time_s']:.3f} s")
+            axes[-1].set_xlabel("x [m]")
+            fig.tight_layout()
+            fig.savefig(os.path.join(a.out, f"wave_1d_{shape}.png"), dpi=100)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("figure", choices=("time-integration",))
+    ap.add_argument("figure", choices=("time-integration", "nullspace"))
     ap.add_argument("--ranks", type=int, default=1)
     ap.add_argument("--out", default="docs/img")
     a = ap.parse_args(argv)
-    time_integration(a)
+    {"time-integration": time_integration, "nullspace": nullspace}[a.figure](a)
 
 
 if __name__ == "__main__":

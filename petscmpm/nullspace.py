@@ -6,8 +6,11 @@ L = G^T v (eq. 105).  Particle values in null(G) exert no force: the grid cannot
 them, so nothing on the grid ever corrects them (the ringing of eq. 106-108).
 
 What is projected.  For every cell, the local mapping G_c couples the particles inside the
-cell to every node they touch (all of them, so that sum_c G_c = G and the filter keeps the
-nodal forces of the global mapping).  A particle tensor field T whose row a,
+cell to nodes: with ``-mpm_filter_mapping cell`` (default) to the cell's own 2^dim nodes
+through the multilinear hat gradients (the MPM mapping, zeta = 1 in eq. 112, whatever shape
+the run uses); with ``shape`` to every node they touch through the run's own shape
+gradients (then sum_c G_c = G and the filter keeps the nodal forces exactly; for linear
+hats both are the same).  A particle tensor field T whose row a,
 y_(p,b) = T_p[a, b], has the same layout as a gradient, so it splits into a part in the
 column space of G_c^T and a part in null(G_c); the filter keeps the first (eq. 109-111):
     y* = Q_r Q_r^T y,     W^1/2 G_c^T = Q R  (Householder QR with column pivoting),
@@ -38,6 +41,14 @@ from petscmpm.errors import BlowUpError
 from petscmpm.options import Option
 
 OPTIONS = (
+    Option("mpm_filter_mapping", "choice", "cell", "null-space filter: the local gradient "
+           "mapping to project on -- 'cell': the multilinear (MPM, zeta = 1) gradients of the "
+           "cell's own nodes at its particles (seed eq. 102 in local form); 'shape': the "
+           "chosen shape's gradients at every node the cell's particles touch (exactly "
+           "force-neutral, but without a null space for wide supports at few points per cell)",
+           choices=("cell", "shape")),
+    Option("mpm_filter_interval", "int", 1, "null-space filter: apply it every K steps "
+           "(the first step always)", minimum=1),
     Option("mpm_filter_tol", "real", 1e-12, "null-space filter: relative pivot below which a "
            "column of the local QR counts as dependent (numerical rank)", minimum=0.0,
            maximum=1e-2, strict_min=True),
@@ -88,7 +99,7 @@ def householder_qr(A, m, k, tau, tol):
 
     On return column j of A holds the Householder vector v_j in rows j..m-1 (H_j =
     I - tau_j v_j v_j^T); the result is the numerical rank r (pivot norms below ``tol``
-    times the first one are dropped).  Q_r = H_0 ... H_{r-1} [I_r; 0] spans range(A).
+    times the first one are dropped).
     """
     rank = 0
     first = 0.0
@@ -127,31 +138,110 @@ def householder_qr(A, m, k, tau, tol):
 
 
 @nb.njit(cache=True, inline="always")
-def project_range(A, m, tau, rank, y):
-    """y <- Q_r Q_r^T y (eq. 111) with the reflectors that ``householder_qr`` left in A."""
-    for j in range(rank):  # z = H_{r-1} ... H_0 y
+def range_basis(A, m, tau, rank, Q):
+    """Q[:m, :r] = Q_r = H_0 ... H_{r-1} [I_r; 0], the orthonormal basis of range(A), from
+    the reflectors that ``householder_qr`` left in A."""
+    for j in range(rank):
+        for i in range(m):
+            Q[i, j] = 0.0
+        Q[j, j] = 1.0
+        for r in range(j, -1, -1):
+            s = 0.0
+            for i in range(r, m):
+                s += A[i, r] * Q[i, j]
+            s *= tau[r]
+            for i in range(r, m):
+                Q[i, j] -= s * A[i, r]
+
+
+@nb.njit(cache=True, inline="always")
+def project_range(Q, m, rank, y, z):
+    """y <- Q_r (Q_r^T y)  (eq. 111)."""
+    for j in range(rank):
         s = 0.0
-        for i in range(j, m):
-            s += A[i, j] * y[i]
-        s *= tau[j]
-        for i in range(j, m):
-            y[i] -= s * A[i, j]
-    for i in range(rank, m):  # keep the column-space coordinates only
-        y[i] = 0.0
-    for j in range(rank - 1, -1, -1):  # y = H_0 ... H_{r-1} z
+        for i in range(m):
+            s += Q[i, j] * y[i]
+        z[j] = s
+    for i in range(m):
         s = 0.0
-        for i in range(j, m):
-            s += A[i, j] * y[i]
-        s *= tau[j]
-        for i in range(j, m):
-            y[i] -= s * A[i, j]
+        for j in range(rank):
+            s += Q[i, j] * z[j]
+        y[i] = s
+
+
+@nb.njit(cache=True, inline="always")
+def _local_mapping(order, s0, npc, idx, gw, sq, dim, hats, A, nodes):
+    """Fill A[:npc dim, :k] = V^1/2 G_c^T for the cell's particles; returns k.
+
+    ``hats``: every particle of the cell shares the cell's 2^dim multilinear hats in the
+    same order, and their gradients sum to zero, so the last column is minus the sum of
+    the others and is left out (same range, one pivot less).  Otherwise the columns are
+    the distinct nodes with a non-zero gradient, found by search."""
+    nn = idx.shape[1]
+    m = npc * dim
+    if hats:
+        k = nn - 1
+        for q in range(npc):
+            p = order[s0 + q]
+            for e in range(k):
+                for b in range(dim):
+                    A[q * dim + b, e] = sq[q] * gw[p, e, b]
+        return k
+    k = 0
+    for q in range(npc):
+        p = order[s0 + q]
+        for e in range(nn):
+            nz = False
+            for b in range(dim):
+                if gw[p, e, b] != 0.0:
+                    nz = True
+            if not nz:
+                continue
+            i = idx[p, e]
+            found = False
+            for j in range(k):
+                if nodes[j] == i:
+                    found = True
+                    break
+            if not found:
+                nodes[k] = i
+                k += 1
+    for q in range(m):
+        for j in range(k):
+            A[q, j] = 0.0
+    for q in range(npc):
+        p = order[s0 + q]
+        for e in range(nn):
+            i = idx[p, e]
+            for j in range(k):
+                if nodes[j] == i:
+                    for b in range(dim):
+                        A[q * dim + b, j] += sq[q] * gw[p, e, b]
+                    break
+    return k
+
+
+@nb.njit(cache=True, inline="always")
+def _project_rows(Q, m, rank, y, z, src, p_of, npc, dim, col, sq):
+    """Project every row a of the tensors src[p, col + a dim + b] of the cell's particles."""
+    for a in range(dim):
+        for q in range(npc):
+            for b in range(dim):
+                y[q * dim + b] = sq[q] * src[p_of[q], col + a * dim + b]
+        project_range(Q, m, rank, y, z)
+        for q in range(npc):
+            for b in range(dim):
+                src[p_of[q], col + a * dim + b] = y[q * dim + b] / sq[q]
 
 
 @nb.njit(cache=True)
-def filter_cells(order, starts, idx, gw, vol, T, dim, tol):
-    """Project every row of every tensor in T (n, ntens*dim*dim) onto the column space of
-    its cell's V^1/2-weighted gradient mapping (see the module doc).  Returns the number of
-    cells whose mapping had a null space."""
+def filter_cells(order, starts, idx, gw, vol0, F, T, project_f, symmetric, dim, tol, hats):
+    """Project, cell by cell, every row of the tensors in T (n, k dim^2) and, if
+    ``project_f``, the spatial displacement gradient h = I - F^-1 (F <- (I - h*)^-1) onto
+    the column space of the cell's V^1/2-weighted gradient mapping, V = J V^0 (module doc).
+    ``symmetric``: T holds symmetric tensors; the two projected off-diagonal rows are
+    averaged.  Returns (cells that had a null space, first particle with det F <= 0 or -1).
+    """
     nn = idx.shape[1]
     dd = dim * dim
     ntens = T.shape[1] // dd
@@ -159,120 +249,73 @@ def filter_cells(order, starts, idx, gw, vol, T, dim, tol):
     gmax = 0
     for c in range(ncell):
         gmax = max(gmax, starts[c + 1] - starts[c])
-    mmax = gmax * dim
-    kmax = gmax * nn
-    A = np.empty((mmax, kmax))
-    tau = np.empty(kmax)
-    nodes = np.empty(kmax, dtype=np.int64)
-    y = np.empty(mmax)
+    A = np.empty((gmax * dim, gmax * nn))
+    Q = np.empty((gmax * dim, gmax * nn))
+    tau = np.empty(gmax * nn)
+    z = np.empty(gmax * nn)
+    nodes = np.empty(gmax * nn, dtype=np.int64)
+    y = np.empty(gmax * dim)
     sq = np.empty(gmax)
+    p_of = np.empty(gmax, dtype=np.int64)
+    h = np.empty((gmax, dd))
+    ident = np.arange(gmax)
     with_null = 0
     for c in range(ncell):
-        s0, s1 = starts[c], starts[c + 1]
-        npc = s1 - s0
+        s0 = starts[c]
+        npc = starts[c + 1] - s0
         if npc == 0:
             continue
         m = npc * dim
-        # the nodes this cell's particles touch (non-zero gradient)
-        k = 0
         for q in range(npc):
             p = order[s0 + q]
-            for e in range(nn):
-                nz = False
-                for b in range(dim):
-                    if gw[p, e, b] != 0.0:
-                        nz = True
-                if not nz:
-                    continue
-                i = idx[p, e]
-                found = False
-                for j in range(k):
-                    if nodes[j] == i:
-                        found = True
-                        break
-                if not found:
-                    nodes[k] = i
-                    k += 1
-        for q in range(m):
-            for j in range(k):
-                A[q, j] = 0.0
-        for q in range(npc):
-            p = order[s0 + q]
-            sq[q] = math.sqrt(vol[p])
-            for e in range(nn):
-                i = idx[p, e]
-                for j in range(k):
-                    if nodes[j] == i:
-                        for b in range(dim):
-                            A[q * dim + b, j] += sq[q] * gw[p, e, b]
-                        break
+            p_of[q] = p
+            J = F[p, 0] if dim == 1 else F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2]
+            if J <= 0.0:
+                return with_null, p
+            sq[q] = math.sqrt(J * vol0[p, 0])
+        k = _local_mapping(order, s0, npc, idx, gw, sq, dim, hats, A, nodes)
         rank = householder_qr(A, m, k, tau, tol)
         if rank == m:  # no null space: the projection is the identity
             continue
         with_null += 1
+        range_basis(A, m, tau, rank, Q)
         for t in range(ntens):
-            for a in range(dim):
-                col = t * dd + a * dim
-                for q in range(npc):
-                    p = order[s0 + q]
-                    for b in range(dim):
-                        y[q * dim + b] = sq[q] * T[p, col + b]
-                project_range(A, m, tau, rank, y)
-                for q in range(npc):
-                    p = order[s0 + q]
-                    for b in range(dim):
-                        T[p, col + b] = y[q * dim + b] / sq[q]
-    return with_null
-
-
-# ------------------------------------------------ state <-> gradient form
-@nb.njit(cache=True)
-def spatial_gradient_of_f(F, dim, out, col):
-    """out[:, col:col+dim^2] = h = I - F^-1 (the spatial displacement gradient); returns the
-    index of the first particle with det F <= 0, or -1."""
-    for p in range(F.shape[0]):
-        if dim == 1:
-            if F[p, 0] <= 0.0:
-                return p
-            out[p, col] = 1.0 - 1.0 / F[p, 0]
-        else:
-            J = F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2]
-            if J <= 0.0:
-                return p
-            out[p, col + 0] = 1.0 - F[p, 3] / J
-            out[p, col + 1] = F[p, 1] / J
-            out[p, col + 2] = F[p, 2] / J
-            out[p, col + 3] = 1.0 - F[p, 0] / J
-    return -1
-
-
-@nb.njit(cache=True)
-def f_from_spatial_gradient(T, col, dim, F):
-    """F = (I - h)^-1 from h in T[:, col:col+dim^2]; returns the first particle whose
-    I - h is singular or inverts orientation (det <= 0), or -1."""
-    for p in range(F.shape[0]):
-        if dim == 1:
-            g = 1.0 - T[p, col]
-            if g <= 0.0:
-                return p
-            F[p, 0] = 1.0 / g
-        else:
-            g0, g1 = 1.0 - T[p, col], -T[p, col + 1]
-            g2, g3 = -T[p, col + 2], 1.0 - T[p, col + 3]
-            d = g0 * g3 - g1 * g2
-            if d <= 0.0:
-                return p
-            F[p, 0], F[p, 1] = g3 / d, -g1 / d
-            F[p, 2], F[p, 3] = -g2 / d, g0 / d
-    return -1
-
-
-@nb.njit(cache=True)
-def current_volume(vol0, F, dim, out):
-    """V_p = J_p V_p^0."""
-    for p in range(F.shape[0]):
-        J = F[p, 0] if dim == 1 else F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2]
-        out[p] = J * vol0[p, 0]
+            _project_rows(Q, m, rank, y, z, T, p_of, npc, dim, t * dd, sq)
+        if symmetric and dim == 2:
+            for q in range(npc):
+                p = p_of[q]
+                for t in range(ntens):
+                    off = 0.5 * (T[p, t * dd + 1] + T[p, t * dd + 2])
+                    T[p, t * dd + 1] = off
+                    T[p, t * dd + 2] = off
+        if not project_f:
+            continue
+        for q in range(npc):  # h = I - F^-1
+            p = p_of[q]
+            if dim == 1:
+                h[q, 0] = 1.0 - 1.0 / F[p, 0]
+            else:
+                J = F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2]
+                h[q, 0] = 1.0 - F[p, 3] / J
+                h[q, 1] = F[p, 1] / J
+                h[q, 2] = F[p, 2] / J
+                h[q, 3] = 1.0 - F[p, 0] / J
+        _project_rows(Q, m, rank, y, z, h, ident, npc, dim, 0, sq)
+        for q in range(npc):  # F = (I - h*)^-1
+            p = p_of[q]
+            if dim == 1:
+                g = 1.0 - h[q, 0]
+                if g <= 0.0:
+                    return with_null, p
+                F[p, 0] = 1.0 / g
+            else:
+                g0, g1, g2, g3 = 1.0 - h[q, 0], -h[q, 1], -h[q, 2], 1.0 - h[q, 3]
+                d = g0 * g3 - g1 * g2
+                if d <= 0.0:
+                    return with_null, p
+                F[p, 0], F[p, 1] = g3 / d, -g1 / d
+                F[p, 2], F[p, 3] = -g2 / d, g0 / d
+    return with_null, -1
 
 
 class NullSpaceFilter:
@@ -283,11 +326,21 @@ class NullSpaceFilter:
     def __init__(self, reader, sim):
         reader.declare(*OPTIONS)
         self.tol = reader.get("mpm_filter_tol")
+        self.mapping = reader.get("mpm_filter_mapping")
+        self.interval = reader.get("mpm_filter_interval")
+        self._hats = self._hat_cache = None
+        if self.mapping == "cell" and sim.shape_name != "linear":
+            from petscmpm.residual import ShapeCache
+            from petscmpm.shapes.linear import LinearShape
+
+            self._hats = LinearShape(reader, sim.dim, sim.ppc)
+            self._hat_cache = ShapeCache(self._hats.nodes_per_particle(), sim.dim)
         self.cells_with_null = 0  # last step, this rank
-        self._T = np.zeros((0, 0))
+        self._none = np.zeros((0, 0))
 
     def describe(self):
-        return {"filter": self.name, "tol": self.tol}
+        return {"filter": self.name, "mapping": self.mapping, "interval": self.interval,
+                "tol": self.tol}
 
     def _groups(self, sim, x):
         g = sim.grid
@@ -298,51 +351,41 @@ class NullSpaceFilter:
                                "outside this rank's cells (migration was skipped)")
         return order, starts
 
-    def project(self, sim, cache, T):
-        """Project the rows of the gradient-form tensors in T (n, k dim^2) in place;
-        returns the number of local cells that had a null space.  Collective-free."""
-        parts = sim.particles
-        with parts.access("x", "vol0", "F") as (x, vol0, F):
+    def _run(self, sim, cache, T, project_f, symmetric):
+        with sim.particles.access("x", "vol0", "F") as (x, vol0, F):
             order, starts = self._groups(sim, x)
-            vol = np.empty(x.shape[0])
-            current_volume(vol0, F, sim.dim, vol)
-        return filter_cells(order, starts, cache.idx, cache.gw, vol, T, sim.dim, self.tol)
+            if self._hats is not None:  # the cell's multilinear hats, not the shape's
+                cache = self._hat_cache
+                cache.resize(x.shape[0])
+                self._hats.evaluate(sim.grid, x, cache)
+            hats = self.mapping == "cell"
+            return filter_cells(order, starts, cache.idx, cache.gw, vol0, F, T, project_f,
+                                symmetric, sim.dim, self.tol, hats)
+
+    def project(self, sim, cache, T):
+        """Project the rows of the gradient-form tensors in T (n, k dim^2) in place (the
+        state is not touched); returns the number of local cells with a null space."""
+        return self._run(sim, cache, T, False, False)[0]
 
     def apply(self, sim, cache):
         """Filter the material's gradient-like state and recompute the stress (before the
         P2G of a step, with that step's shape functions).  Collective."""
-        step, time = sim.step_count, sim.time
-        parts, dim, mat = sim.particles, sim.dim, sim.material
-        dd = dim * dim
-        names = mat.filtered_state
-        n = parts.local_size
-        if self._T.shape != (n, len(names) * dd):
-            self._T = np.zeros((n, len(names) * dd))
-        T = self._T
-        bad = -1
-        with parts.access(*names) as views:
-            views = views if len(names) > 1 else (views,)
-            for k, (name, view) in enumerate(zip(names, views, strict=True)):
-                if name == "F":
-                    bad = max(bad, spatial_gradient_of_f(view, dim, T, k * dd))
-                else:
-                    T[:, k * dd:(k + 1) * dd] = view
-        self._raise_if(sim, bad, "a deformation gradient with det F <= 0", step, time)
-        self.cells_with_null = self.project(sim, cache, T)
-        with parts.access(*names) as views:
-            views = views if len(names) > 1 else (views,)
-            for k, (name, view) in enumerate(zip(names, views, strict=True)):
-                if name == "F":
-                    bad = max(bad, f_from_spatial_gradient(T, k * dd, dim, view))
-                else:  # a symmetric strain stays symmetric: average the two projected rows
-                    view[:] = T[:, k * dd:(k + 1) * dd]
-                    if dim == 2:
-                        view[:, 1] = view[:, 2] = 0.5 * (view[:, 1] + view[:, 2])
-        self._raise_if(sim, bad, "a filtered deformation gradient with det F <= 0", step, time)
-        mat.update(parts, None, 0.0)
-
-    def _raise_if(self, sim, local_bad, what, step, time):
-        bad_id = sim.particles.flagged_id(local_bad)
+        if sim.step_count % self.interval:
+            return
+        parts, mat = sim.particles, sim.material
+        others = [f for f in mat.filtered_state if f != "F"]
+        if len(others) > 1:
+            raise NotImplementedError("null-space filter: one small-strain field at most")
+        if others:
+            with parts.access(others[0]) as T:
+                nulls, bad = self._run(sim, cache, T, "F" in mat.filtered_state, True)
+        else:
+            nulls, bad = self._run(sim, cache, self._none[:parts.local_size],
+                                   "F" in mat.filtered_state, False)
+        self.cells_with_null = nulls
+        bad_id = parts.flagged_id(bad)
         if bad_id >= 0:
-            raise BlowUpError(f"blow-up: particle id {bad_id} has {what} at step {step}, "
-                              f"t = {time:.6g} s (null-space filter)")
+            raise BlowUpError(f"blow-up: particle id {bad_id} has det F <= 0 before or after "
+                              f"the null-space filter at step {sim.step_count}, "
+                              f"t = {sim.time:.6g} s")
+        mat.update(parts, None, 0.0)

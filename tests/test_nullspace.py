@@ -20,18 +20,22 @@ def strain_of(sim):
     return COMM.bcast(f["strain"][:, 0] if f is not None else None)
 
 
-def test_filter_removes_the_wave_noise_at_two_points_per_cell():
+@pytest.mark.parametrize("shape,factor", [("linear", 10.0), ("ugimp", 5.0), ("ddmp", 5.0)])
+def test_filter_removes_the_wave_noise_at_two_points_per_cell(shape, factor):
     # Claim (issue 6): at 2 points per cell the RMS strain error where the pulse has left
-    # (|x - L| < 0.2 m at t = 5 ms) is >= 10x smaller with the filter.  Measured: 1.35e-4
-    # without, 6.4e-6 with (21x); the remaining 6.4e-6 equals the 1-point-per-cell noise
-    # (6.6e-6), i.e. the grid's own dispersion, so the margin is not a tuning artefact.
+    # (|x - L| < 0.2 m at t = 5 ms) is >= 10x smaller with the filter for linear MPM.
+    # Measured: 1.35e-4 without, 6.4e-6 with (21x); what remains equals the 1-point-per-cell
+    # noise (6.6e-6), the grid's own dispersion, so the margin is not a tuning artefact.
+    # uGIMP and DDMP with the cell mapping: 9.3e-5 -> 6.6e-6 (14x) and 9.3e-5 -> 8.6e-6
+    # (11x); asserted at 5x, as those ratios depend on how the domains overlap the nodes.
     # The pulse starts at x = 1 m, on the rank boundary of the 2-rank run.
-    plain = run_case({**WAVE, "mpm_filter": "none"}).summary["errors"]
-    filt = run_case(WAVE).summary["errors"]
+    base = {**WAVE, "mpm_shape": shape}
+    plain = run_case({**base, "mpm_filter": "none"}).summary["errors"]
+    filt = run_case(base).summary["errors"]
     ratio = plain["strain_noise_rms"] / filt["strain_noise_rms"]
-    PETSc.Sys.Print(f"\nwave noise: FLIP {plain['strain_noise_rms']:.3e}, filtered "
+    PETSc.Sys.Print(f"\nwave noise ({shape}): FLIP {plain['strain_noise_rms']:.3e}, filtered "
                     f"{filt['strain_noise_rms']:.3e}, ratio {ratio:.1f}")
-    assert all_true(ratio >= 10.0), ratio
+    assert all_true(ratio >= factor), ratio
 
 
 def test_filter_is_a_round_off_no_op_at_one_point_per_cell():
@@ -46,10 +50,11 @@ def test_filter_is_a_round_off_no_op_at_one_point_per_cell():
     assert all_true(rel < 1e-12 and sim.filter.cells_with_null == 0), rel
 
 
-def _jittered(dim, shape):
+def _jittered(dim, shape, mapping="shape"):
     """A filtered simulation whose particles were moved randomly inside their rank's cells
     (next to the rank boundary too), with shapes evaluated at the new positions."""
-    sim = make_sim({**BOX, "mpm_dim": dim, "mpm_shape": shape, "mpm_h": 1 / 8, "mpm_ppc": 3})
+    sim = make_sim({**BOX, "mpm_dim": dim, "mpm_shape": shape, "mpm_h": 1 / 8, "mpm_ppc": 3,
+                    "mpm_filter_mapping": mapping})
     grid = sim.grid
     rng = np.random.default_rng(3 + COMM.rank)
     with sim.particles.access("x", "F") as (x, F):
@@ -74,19 +79,24 @@ def _ghost_nodes(grid):
 CASES = [(d, s) for d in (1, 2) for s in ("linear", "ugimp", "ddmp")]
 
 
+@pytest.mark.parametrize("mapping", ["shape", "cell"])
 @pytest.mark.parametrize("dim,shape", CASES)
-def test_filtered_velocity_gradient_keeps_affine_fields_and_grid_gradients(dim, shape):
+def test_filtered_velocity_gradient_keeps_affine_fields_and_grid_gradients(dim, shape, mapping):
     # Claims: (1) an affine velocity v = C x + b, whose gradient every shape reproduces,
-    # passes the filter unchanged: filtered L = C to round-off (1e-12 relative);
-    # (2) any grid velocity gradient L = G^T v lies in the column space, so the filter leaves
-    # it unchanged too (the projection of eq. 111 is the identity on what the grid made).
-    sim, rng = _jittered(dim, shape)
+    # passes the filter unchanged: filtered L = C to round-off (1e-12 relative), for both
+    # mappings; (2) with the shape's own mapping, any grid velocity gradient L = G^T v lies
+    # in the column space, so the filter leaves it unchanged too (the projection of eq. 111
+    # is the identity on what the grid made).  (The cell mapping uses the multilinear
+    # hats, so (2) holds there for linear shapes only.)
+    sim, rng = _jittered(dim, shape, mapping)
     X = _ghost_nodes(sim.grid)
     n = sim.particles.local_size
-    C = rng.normal(size=(dim, dim))
-    C = COMM.bcast(C)
+    C = COMM.bcast(rng.normal(size=(dim, dim)))
+    fields = [("affine", X @ C.T + 0.3)]
+    if mapping == "shape" or shape == "linear":
+        fields.append(("grid", rng.normal(size=X.shape)))
     worst, nulls = {}, 0
-    for what, vloc in (("affine", X @ C.T + 0.3), ("grid", rng.normal(size=X.shape))):
+    for what, vloc in fields:
         L = np.zeros((n, dim * dim))
         transfer.velocity_gradient(sim.cache.idx, sim.cache.gw, np.ascontiguousarray(vloc), 0, L)
         T = L.copy()
@@ -99,7 +109,8 @@ def test_filtered_velocity_gradient_keeps_affine_fields_and_grid_gradients(dim, 
 
 @pytest.mark.parametrize("dim,shape", CASES)
 def test_removed_part_exerts_no_nodal_force_and_projection_is_idempotent(dim, shape):
-    # Claim: the filter is the V-weighted orthogonal projection onto range(G^T): for random
+    # Claim: with the shape's mapping the filter is the V-weighted orthogonal projection
+    # onto range(G^T): for random
     # particle tensors T, the nodal internal force of T - P T is zero (it lay in the null
     # space, eq. 106) and P P T = P T, both to round-off (1e-12 relative to the force of T);
     # P T != T, so the null space is not empty.
