@@ -123,8 +123,6 @@ def filter_overhead(a):
             ms = []
             for f in (["-mpm_filter", "none"], ["-mpm_filter", "nullspace"],
                       ["-mpm_filter", "nullspace", "-mpm_filter_interval", "10"]):
-                if opts.endswith("bench_block.opts") and f[1] == "none":
-                    f = []
                 s = run(h, shape, ranks, a.steps, opts=opts, extra=[*extra, *f])
                 ms.append(1e3 * s["loop_time_s"] / max(1, s["steps"] - 1))
             print(f"| {dim} | {shape} | {s['particles']:.3g} | {ms[0]:.1f} | {ms[1]:.1f} | "
