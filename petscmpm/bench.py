@@ -35,6 +35,11 @@ SCHEME_VARIANTS = {
 }
 
 
+def block_h(npart):
+    """Cell size of the unit benchmark block that holds about ``npart`` particles at 4 ppc."""
+    return 1.0 / max(2, round(math.sqrt(npart / 4)))
+
+
 def run(h, shape, ranks, steps, opts="options/bench_block.opts", extra=()):
     with tempfile.TemporaryDirectory() as tmp:
         summ = os.path.join(tmp, "s.json")
@@ -72,10 +77,9 @@ def main(argv=None):
     print("|---|---|---|---|---|---|" + "---|" * (len(STAGES) + 1))
     for shape in a.shapes.split(","):
         for npart in (float(s) for s in a.particles.split(",")):
-            ncell = max(2, round(math.sqrt(npart / 4)))
             base = None
             for ranks in (int(r) for r in a.ranks.split(",")):
-                s = run(1.0 / ncell, shape, ranks, a.steps)
+                s = run(block_h(npart), shape, ranks, a.steps)
                 rate = s["particle_steps_per_s"]
                 per_core = rate / ranks
                 base = base or per_core
@@ -118,8 +122,7 @@ def filter_overhead(a):
             if dim == 1:  # wave_1d: 2 points per cell on 0..2 m, CFL time step
                 h, opts, extra = 4.0 / npart, "options/wave_1d.opts", ["-mpm_dt", "0"]
             else:
-                h, opts, extra = 1.0 / max(2, round(math.sqrt(npart / 4))), \
-                    "options/bench_block.opts", []
+                h, opts, extra = block_h(npart), "options/bench_block.opts", []
             ms = []
             for f in (["-mpm_filter", "none"], ["-mpm_filter", "nullspace"],
                       ["-mpm_filter", "nullspace", "-mpm_filter_interval", "10"]):
@@ -134,13 +137,12 @@ def schemes(a):
     """Particle-steps/s of each variant at the first --particles size, first --ranks."""
     npart = float(a.particles.split(",")[0])
     ranks = int(a.ranks.split(",")[0])
-    ncell = max(2, round(math.sqrt(npart / 4)))
     print(f"| variant ({a.shapes.split(',')[0]}, {npart:.0e} particles, {ranks} ranks) | "
           "particle-steps/s | relative to USL FLIP |")
     print("|---|---|---|")
     base = None
     for name, extra in SCHEME_VARIANTS.items():
-        s = run(1.0 / ncell, a.shapes.split(",")[0], ranks, a.steps, extra=extra)
+        s = run(block_h(npart), a.shapes.split(",")[0], ranks, a.steps, extra=extra)
         rate = s["particle_steps_per_s"]
         base = base or rate
         print(f"| {name} | {rate:.3g} | {rate / base:.2f} |", flush=True)
