@@ -111,11 +111,13 @@ def column(a):
 
 
 def filter_overhead(a):
-    """Step time with -mpm_filter nullspace (every step, every 10th) over the plain step."""
+    """Null-space filter time (its phase timer, the stress recomputation included) as a
+    fraction of the rest of the step, applied every step and every 10th; the phase ratio
+    within one run is immune to the run-to-run noise of comparing two wall times."""
     npart = float(a.particles.split(",")[0])
     ranks = int(a.ranks.split(",")[0])
-    print(f"| dim | shape | particles | plain step [ms] | filtered every step [ms] | overhead "
-          f"| every 10th step: overhead | ({ranks} ranks) |")
+    print(f"| dim | shape | particles | plain step [ms] | filter [ms] | overhead every step "
+          f"| overhead every 10th step | ({ranks} ranks, {a.steps} steps) |")
     print("|---|---|---|---|---|---|---|---|")
     for dim in (1, 2):
         for shape in a.shapes.split(","):
@@ -123,14 +125,19 @@ def filter_overhead(a):
                 h, opts, extra = 4.0 / npart, "options/wave_1d.opts", ["-mpm_dt", "0"]
             else:
                 h, opts, extra = block_h(npart), "options/bench_block.opts", []
-            ms = []
-            for f in (["-mpm_filter", "none"], ["-mpm_filter", "nullspace"],
-                      ["-mpm_filter", "nullspace", "-mpm_filter_interval", "10"]):
-                s = run(h, shape, ranks, a.steps, opts=opts, extra=[*extra, *f])
-                ms.append(1e3 * s["loop_time_s"] / max(1, s["steps"] - 1))
-            print(f"| {dim} | {shape} | {s['particles']:.3g} | {ms[0]:.1f} | {ms[1]:.1f} | "
-                  f"{100 * (ms[1] / ms[0] - 1):.0f} % | {100 * (ms[2] / ms[0] - 1):.0f} % |",
-                  flush=True)
+            plain = run(h, shape, ranks, a.steps, opts=opts, extra=[*extra, "-mpm_filter", "none"])
+            ms = 1e3 * plain["loop_time_s"] / max(1, plain["steps"] - 1)
+            share = []
+            for every in (1, 10):
+                s = run(h, shape, ranks, a.steps, opts=opts,
+                        extra=[*extra, "-mpm_filter", "nullspace", "-mpm_filter_interval",
+                               str(every)])
+                filt = s["phase_time_s"]["Filter"]
+                share.append(filt / (s["loop_time_s"] - filt))
+                if every == 1:
+                    fms = 1e3 * filt / max(1, s["steps"] - 1)
+            print(f"| {dim} | {shape} | {s['particles']:.3g} | {ms:.1f} | {fms:.1f} | "
+                  f"{100 * share[0]:.0f} % | {100 * share[1]:.0f} % |", flush=True)
 
 
 def schemes(a):

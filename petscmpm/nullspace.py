@@ -38,6 +38,7 @@ import numba as nb
 import numpy as np
 
 from petscmpm.errors import BlowUpError
+from petscmpm.nullspace_hats import HatCellFilter
 from petscmpm.options import Option
 
 OPTIONS = (
@@ -328,13 +329,11 @@ class NullSpaceFilter:
         self.tol = reader.get("mpm_filter_tol")
         self.mapping = reader.get("mpm_filter_mapping")
         self.interval = reader.get("mpm_filter_interval")
+        # the cell mapping has a closed-form column space (nullspace_hats); the QR path
+        # with the hats' gradients stays as its reference (tests switch it off)
+        self.closed_form = self.mapping == "cell"
+        self._closed = HatCellFilter()
         self._hats = self._hat_cache = None
-        if self.mapping == "cell" and sim.shape_name != "linear":
-            from petscmpm.residual import ShapeCache
-            from petscmpm.shapes.linear import LinearShape
-
-            self._hats = LinearShape(reader, sim.dim, sim.ppc)
-            self._hat_cache = ShapeCache(self._hats.nodes_per_particle(), sim.dim)
         self.cells_with_null = 0  # last step, this rank
         self._none = np.zeros((0, 0))
 
@@ -351,14 +350,35 @@ class NullSpaceFilter:
                                "outside this rank's cells (migration was skipped)")
         return order, starts
 
+    def _hat_shape(self, sim, x, cache):
+        """The cell's multilinear hats at x (the QR reference of the cell mapping)."""
+        if sim.shape_name == "linear":
+            return cache
+        if self._hats is None:
+            from petscmpm.residual import ShapeCache
+            from petscmpm.shapes.linear import LinearShape
+
+            self._hats = LinearShape(None, sim.dim, sim.ppc)
+            self._hat_cache = ShapeCache(self._hats.nodes_per_particle(), sim.dim)
+        self._hat_cache.resize(x.shape[0])
+        self._hats.evaluate(sim.grid, x, self._hat_cache)
+        return self._hat_cache
+
     def _run(self, sim, cache, T, project_f, symmetric):
+        g = sim.grid
         with sim.particles.access("x", "vol0", "F") as (x, vol0, F):
+            if self.closed_form:
+                cs, ce = g.owned_cells()
+                nulls, bad = self._closed(x, g.lo, g.h, cs, ce - cs, vol0, F, T, project_f,
+                                          symmetric, sim.dim, self.tol)
+                if bad <= -2:
+                    raise RuntimeError(f"null-space filter: local particle {-2 - bad} lies "
+                                       "outside this rank's cells (migration was skipped)")
+                return nulls, bad
             order, starts = self._groups(sim, x)
-            if self._hats is not None:  # the cell's multilinear hats, not the shape's
-                cache = self._hat_cache
-                cache.resize(x.shape[0])
-                self._hats.evaluate(sim.grid, x, cache)
             hats = self.mapping == "cell"
+            if hats:  # the cell's multilinear hats, not the shape's
+                cache = self._hat_shape(sim, x, cache)
             return filter_cells(order, starts, cache.idx, cache.gw, vol0, F, T, project_f,
                                 symmetric, sim.dim, self.tol, hats)
 

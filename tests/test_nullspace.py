@@ -134,6 +134,41 @@ def test_removed_part_exerts_no_nodal_force_and_projection_is_idempotent(dim, sh
     assert all_true(df < 1e-12 and idem < 1e-12 and moved > 0.1), (df, idem, moved)
 
 
+@pytest.mark.parametrize("dim,shape", CASES)
+def test_closed_form_cell_projection_equals_the_householder_qr(dim, shape):
+    # Claim: the closed-form column space of the cell mapping (nullspace_hats: span{1} in
+    # 1D, span{(1,0),(0,1),(eta,xi)} in 2D) gives the same projection as the Householder QR
+    # of the hat-gradient mapping, for random tensors, the state update of ``apply`` (strain
+    # and F through h = I - F^-1) and a cell whose points coincide (rank 2): 1e-12
+    # relative (both are orthogonal projections computed stably; measured ~1e-15).
+    sim, rng = _jittered(dim, shape, "cell")
+    with sim.particles.access("x") as x:
+        if x.shape[0] > 1:  # one cell's points made coincident: the third direction is
+            same = np.all(sim.grid.cell_of(x) == sim.grid.cell_of(x[:1]), axis=1)
+            x[same] = x[0]  # dependent (rank 2 in 2D)
+        sim.shape.evaluate(sim.grid, x, sim.cache, sim.particles)
+    n = sim.particles.local_size
+    T = rng.normal(size=(n, 2 * dim * dim))
+    results = []
+    for closed in (True, False):
+        sim.filter.closed_form = closed
+        PT = T.copy()
+        nulls = sim.filter.project(sim, sim.cache, PT)
+        state = sim.material.filtered_state  # F, and the small strain if the model has one
+        with sim.particles.access(*state) as views:
+            saved = [v.copy() for v in views]
+        sim.filter.apply(sim, sim.cache)
+        with sim.particles.access(*state) as views:
+            results.append((PT, *[v.copy() for v in views], nulls))
+            for v, v0 in zip(views, saved):
+                v[:] = v0
+    worst = max(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
+                for a, b in zip(results[0][:-1], results[1][:-1]))
+    moved = np.abs(results[0][0] - T).max() / np.abs(T).max()
+    assert all_true(worst < 1e-12 and moved > 0.1 and results[0][-1] == results[1][-1]), (
+        worst, moved, results[0][-1], results[1][-1])
+
+
 @pytest.mark.parametrize("shape", ["linear", "ugimp", "ddmp"])
 def test_filtered_runs_agree_on_1_and_2_ranks(shape):
     # Claim: 1e-12 relative between 1 and 2 ranks with the filter on, in 2D at A = 0.1 where
