@@ -28,9 +28,9 @@ class Grid:
         span = (self.hi - self.lo) / self.h
         ncells = np.rint(span).astype(int)
         if np.any(np.abs(span - ncells) > 1e-9 * np.maximum(span, 1.0)) or np.any(ncells < 1):
-            raise UserError(f"option -mpm_h: value {h!r} is not allowed; the domain "
-                            f"{tuple(self.lo)}..{tuple(self.hi)} must hold a whole number of "
-                            "cells of size h")
+            box = " x ".join(f"[{a:g}, {b:g}]" for a, b in zip(self.lo, self.hi, strict=True))
+            raise UserError(f"option -mpm_h: value {h!r} is not allowed; the domain {box} m "
+                            "must hold a whole number of cells of size h")
         self.ncells = tuple(int(n) for n in ncells)
         self.nnodes = tuple(n + 1 for n in self.ncells)
         self.stencil_width = int(stencil_width)

@@ -160,10 +160,10 @@ def test_closed_form_cell_projection_equals_the_householder_qr(dim, shape):
         sim.filter.apply(sim, sim.cache)
         with sim.particles.access(*state) as views:
             results.append((PT, *[v.copy() for v in views], nulls))
-            for v, v0 in zip(views, saved):
+            for v, v0 in zip(views, saved, strict=True):
                 v[:] = v0
     worst = max(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
-                for a, b in zip(results[0][:-1], results[1][:-1]))
+                for a, b in zip(results[0][:-1], results[1][:-1], strict=True))
     moved = np.abs(results[0][0] - T).max() / np.abs(T).max()
     assert all_true(worst < 1e-12 and moved > 0.1 and results[0][-1] == results[1][-1]), (
         worst, moved, results[0][-1], results[1][-1])
