@@ -345,10 +345,17 @@ class NullSpaceFilter:
         g = sim.grid
         cs, ce = g.owned_cells()
         order, starts = cells_sorted(x, g.lo, g.h, cs, ce - cs)
-        if order.shape[0] == 0 and x.shape[0]:
-            raise RuntimeError(f"null-space filter: local particle {int(starts[0])} lies "
-                               "outside this rank's cells (migration was skipped)")
+        self._check_inside(sim, int(starts[0]) if order.shape[0] == 0 and x.shape[0] else -1)
         return order, starts
+
+    @staticmethod
+    def _check_inside(sim, outside):
+        """Collective: stop on every rank if one holds a particle (local index ``outside``
+        >= 0) outside its own cells -- a raise on one rank alone would hang the others."""
+        gid = sim.particles.flagged_id(outside)
+        if gid >= 0:
+            raise RuntimeError(f"null-space filter: particle id {gid} lies outside its rank's "
+                               f"cells at step {sim.step_count} (migration was skipped)")
 
     def _hat_shape(self, sim, x, cache):
         """The cell's multilinear hats at x (the QR reference of the cell mapping)."""
@@ -371,9 +378,7 @@ class NullSpaceFilter:
                 cs, ce = g.owned_cells()
                 nulls, bad = self._closed(x, g.lo, g.h, cs, ce - cs, vol0, F, T, project_f,
                                           symmetric, sim.dim, self.tol)
-                if bad <= -2:
-                    raise RuntimeError(f"null-space filter: local particle {-2 - bad} lies "
-                                       "outside this rank's cells (migration was skipped)")
+                self._check_inside(sim, -2 - bad if bad <= -2 else -1)
                 return nulls, bad
             order, starts = self._groups(sim, x)
             hats = self.mapping == "cell"

@@ -94,13 +94,16 @@ class ResidualAssembly:
                 fv["v"] = velocity
             vecs = self._gather_vectors(particles, fv)
             g = self.grid
-            transfer.p2g(cache.idx, cache.w, cache.gw, fv["mass"], vecs,
-                         self.no_affine if affine is None else affine,
-                         transfer.AFFINE_NONE if affine is None else affine_kind, fv["x"],
-                         g.lo, g.h,
-                         g.ghost_start, g.ghost_size, fv["vol0"], fv["F"],
-                         fv["stress"] if stress is None else stress,
-                         fv.get("body", self.no_body), self.gravity, mode, la)
+            stray = transfer.p2g(cache.idx, cache.w, cache.gw, fv["mass"], vecs,
+                                 self.no_affine if affine is None else affine,
+                                 transfer.AFFINE_NONE if affine is None else affine_kind,
+                                 fv["x"], g.lo, g.h, g.ghost_start, g.ghost_size, fv["vol0"],
+                                 fv["F"], fv["stress"] if stress is None else stress,
+                                 fv.get("body", self.no_body), self.gravity, mode, la)
+        stray_id = particles.flagged_id(stray)
+        if stray_id >= 0:
+            raise RuntimeError(f"P2G: particle id {stray_id} reaches nodes outside its rank's "
+                               "ghosted grid (it was not migrated to the rank owning its cell)")
         self.glob.zeroEntries()
         self.da.localToGlobal(self.loc, self.glob, addv=PETSc.InsertMode.ADD_VALUES)
         return self.glob.getArray(readonly=True).reshape(-1, self.dof)

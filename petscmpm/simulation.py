@@ -151,6 +151,10 @@ class Simulation:
 
         self.case.initialize(self)
         self.material.initialize(self.particles)
+        # the initial state may have moved particles (an initial displacement) out of the
+        # cells they were seeded in: send them to their owners before the first P2G
+        self.particles.handle_outside(self.grid, self.outside, 0, 0.0)
+        initially_migrated = self.particles.migrate(self.grid)
         from petscmpm.catalog import declare_all
         from petscmpm.options import OptionReader
 
@@ -158,7 +162,7 @@ class Simulation:
         reader.check_left()
         self.time = 0.0
         self.step_count = 0
-        self.migrated = 0
+        self.migrated = initially_migrated
 
     # -------------------------------------------------------------- queries
     def energies(self):

@@ -53,8 +53,11 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
     (n, dim*dim): C_p or B_p of the affine correction added to the first vector, of kind
     ``affine_kind`` (AFFINE_*);
     ``body`` (n, dim) or (0, dim); ``mode`` bits MASS_MOMENTUM and FORCES select the blocks.
+    Returns the first particle touching a node outside ``out`` (it is skipped: a particle
+    the migration did not bring home), or -1.
     """
     n, nn = w.shape
+    nloc = out.shape[0]
     dim = gravity.shape[0]
     nvec = vecs.shape[1] // dim
     has_body = body.shape[0] == n
@@ -73,6 +76,9 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
             apic_c(idx[p], w[p], affine[p], x[p], lo, h, gstart, gsize, C)
         for a in range(dim):
             ba[a] = gravity[a] + (body[p, a] if has_body else 0.0)
+        for k in range(nn):
+            if idx[p, k] < 0 or idx[p, k] >= nloc:
+                return p
         for k in range(nn):
             wk = w[p, k]
             i = idx[p, k]
@@ -100,6 +106,7 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
                         s += stress[p, a * dim + b] * gw[p, k, b]
                     out[i, o_fi + a] -= vol * s
                     out[i, o_fe + a] += wk * mp * ba[a]
+    return -1
 
 
 @nb.njit(cache=True)

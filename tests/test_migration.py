@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import re
 
+import numpy as np
 import pytest
-from mpmtest import PYTHON, all_true, run_child
+from mpmtest import COMM, PYTHON, all_true, make_sim, read_opts_file, run_case, run_child
+from petsc4py import PETSc
 
 
 @pytest.mark.parametrize("dim", ["1", "2"])
@@ -18,3 +20,49 @@ def test_particles_crossing_two_rank_boundaries_on_3_ranks_are_kept(dim):
     ok = rc == 0 and m is not None and m.group(5) == "True"
     print(out, err)
     assert all_true(ok), (rc, out[-2000:], err[-2000:])
+
+
+def test_initial_displacement_across_the_rank_boundary_is_migrated_before_the_first_p2g():
+    # Claim: particles that the case's initial state moves out of the cells they were
+    # seeded in (wave_1d: 1 mm pulse at the rank boundary x = 1 m, here h = 1e-4 m, so up
+    # to 10 cells) are sent to their owners at set-up, so every particle lies in its own
+    # rank's cells before the first step (count 0 of misplaced particles, exactly), and
+    # the run agrees with the 1-rank run (1e-12 relative, round-off).
+    opts = {**read_opts_file("wave_1d.opts"), "mpm_h": 1e-4, "mpm_dt": 5e-8,
+            "mpm_final_time": 2e-6}
+    sim = make_sim(opts)
+    start, end = sim.grid.owned_cells()
+    with sim.particles.access("x") as x:
+        c = sim.grid.cell_of(x)[:, 0]
+        misplaced = int(np.sum((c < start[0]) | (c >= end[0])))
+    moved = COMM.allreduce(sim.migrated)
+    sim.run()
+    two = sim.gather_fields(["x", "strain"])
+    worst = 0.0
+    if COMM.rank == 0:
+        one = run_case(opts, comm=PETSc.COMM_SELF).gather_fields(["x", "strain"])
+        worst = max(np.abs(one[k] - two[k]).max() / np.abs(one[k]).max() for k in one
+                    if k != "id")
+    worst = COMM.bcast(worst)
+    assert all_true(COMM.allreduce(misplaced) == 0 and moved > 0 and worst < 1e-12), (
+        misplaced, moved, worst)
+
+
+def test_a_particle_outside_its_ranks_grid_stops_the_p2g_on_every_rank():
+    # Claim: a particle that reaches nodes outside its rank's ghosted grid (here moved five
+    # cells into the neighbour without migration) is refused with its id on every rank,
+    # instead of a write past the local array (heap corruption) or a hang.
+    sim = make_sim({**read_opts_file("wave_1d.opts"), "mpm_h": 1e-2, "mpm_filter": "none"})
+    with sim.particles.access("x", "id") as (x, ids):
+        if COMM.rank == 0 and x.shape[0]:
+            p = int(np.argmax(x[:, 0]))
+            x[p, 0] += 5 * sim.grid.h
+            moved_id = int(ids[p, 0])
+        else:
+            moved_id = -1
+    moved_id = COMM.bcast(moved_id)
+    with sim.particles.access("x") as x:
+        sim.cache.resize(x.shape[0])
+        sim.shape.evaluate(sim.grid, x, sim.cache, sim.particles)
+    with pytest.raises(RuntimeError, match=f"particle id {moved_id} reaches nodes outside"):
+        sim.assembly.assemble(sim.particles, sim.cache)
