@@ -77,3 +77,21 @@ def test_convected_domains_converge_at_large_amplitude_where_ugimp_does_not():
     rate_cpdi = fitted_rate([1 / 32, 1 / 64, 1 / 128], errs["cpdi1"])
     PETSc.Sys.Print(f"\nA = 0.1: {errs}, cpGIMP rate {rate_cp:.2f}, CPDI1 {rate_cpdi:.2f}")
     assert all_true(rate_cp >= 1.5 and rate_cpdi >= 1.5 and errs["ugimp"][-1] > errs["ugimp"][0])
+
+
+def test_quadratic_bspline_at_large_amplitude_is_limited_by_the_particle_quadrature():
+    # Claim (issue 3; Steffen, Kirby & Berzins 2008 report a rate of about 2): at A = 0.1
+    # quadratic B-splines converge only with enough quadrature points.  With 2 points per
+    # cell the displacement error grows under refinement (measured 4.5e-4 at h = 1/32 to
+    # 1.6e-3 at 1/128), where the stretched bar (1.63) leaves 0.82 h between points for the
+    # wide, smooth B-spline gradients; with 8 it falls at rate >= 1.5 (measured 3.48e-4,
+    # 1.06e-4, 3.52e-5: 1.65).  Not the time step (0.1 h/c instead of 0.4: 3.52e-4,
+    # 1.09e-4, 3.02e-5) and not the boundary (A = 1e-4 gives h^3.9 up to the walls).  The
+    # remaining shortfall from 2 comes with the lumped projection (docs/cases.md).
+    hs = (1 / 32, 1 / 64, 1 / 128)
+    errs = {ppc: [run_case({**BASE_1D, "mms_amplitude": 0.1, "mpm_h": h, "mpm_ppc": ppc,
+                            "mpm_shape": "bspline2"}).summary["errors"]["displacement_rms"]
+                  for h in hs] for ppc in (2, 8)}
+    rate8 = fitted_rate(list(hs), errs[8])
+    PETSc.Sys.Print(f"\nbspline2, A = 0.1: {errs}, rate at 8 ppc {rate8:.2f}")
+    assert all_true(errs[2][-1] > errs[2][0] and rate8 >= 1.5)
