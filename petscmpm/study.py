@@ -58,16 +58,22 @@ def run_one(opts_file, ranks, extra, python=sys.executable):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("-options_file", "--options-file", dest="opts", required=True)
-    ap.add_argument("--h", required=True, help="comma-separated cell sizes")
+    ap.add_argument("-options_file", "--options-file", dest="opts")
+    ap.add_argument("--h", help="comma-separated cell sizes")
+    ap.add_argument("--table", metavar="STEM",
+                    help="instead: print the markdown table of a finished study STEM")
     ap.add_argument("--shapes", default="linear", help="comma-separated -mpm_shape values")
     ap.add_argument("--ppc", default="2", help="comma-separated -mpm_ppc values")
     ap.add_argument("--ranks", type=int, default=1)
     ap.add_argument("--set", action="append", default=[],
                     help="extra option for every run, as -name=value (repeatable)")
     ap.add_argument("--title", default="")
-    ap.add_argument("--out", required=True, help="output stem (folder/name)")
+    ap.add_argument("--out", help="output stem (folder/name)")
     a = ap.parse_args(argv)
+    if a.table:
+        return print(markdown_table(a.table))
+    if not (a.opts and a.h and a.out):
+        ap.error("-options_file, --h and --out are required (or --table STEM)")
     hs = [float(s) for s in a.h.split(",")]
     extra = []
     for s in a.set:
@@ -109,6 +115,35 @@ def main(argv=None):
         print("rates", ", ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
                                  for k, v in r.items()))
     plot(groups, a.out, a.title)
+
+
+def markdown_table(stem):
+    """Rates, finest error and failures per method and ppc of the study STEM (its CSVs)."""
+    with open(stem + ".csv") as fh:
+        rows = list(csv.DictReader(fh))
+    with open(stem + "_rates.csv") as fh:
+        rates = {(r["method"], r["ppc"]): r for r in csv.DictReader(fh)}
+    out = ["| method | ppc | rate: displacement | velocity | stress | displacement error at "
+           "the finest h that ran | runs stopped |", "|---|---|---|---|---|---|---|"]
+
+    def rate(v):
+        return "—" if v in ("", "nan") else f"{float(v):.2f}"
+
+    for (method, ppc), r in rates.items():
+        mine = [x for x in rows if x["method"] == method and x["ppc"] == ppc]
+        ok = [x for x in mine if x["status"] == "ok"]
+        finest = min(ok, key=lambda x: float(x["h"])) if ok else None
+        err = f"{float(finest['displacement_rms']):.3g} (h = {float(finest['h']):g})" \
+            if finest else "—"
+        stopped = len(mine) - len(ok)
+        why = ""
+        if stopped:
+            first = next(x for x in mine if x["status"] != "ok")
+            why = f" ({first['status'].split(':')[0]})"
+        out.append(f"| {method} | {ppc} | {rate(r['rate_displacement_rms'])} | "
+                   f"{rate(r['rate_velocity_rms'])} | {rate(r['rate_stress_rms'])} | {err} | "
+                   f"{stopped}/{len(mine)}{why} |")
+    return "\n".join(out)
 
 
 def plot(groups, out, title):

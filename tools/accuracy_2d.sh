@@ -16,3 +16,8 @@ $study -options_file options/mms_vibration_2d.opts --h 0.125,0.0625,0.03125,0.01
   --shapes $all --ppc 1,2,3 --ranks 2 --set mms_amplitude=0.1 --out docs/accuracy/vib2d_A0.1
 $study -options_file options/mms_ring.opts --h 0.05,0.025,0.0125,0.00625 --shapes $all \
   --ppc 1,2,3 --ranks 2 --set mms_amplitude=0.1 --out docs/accuracy/ring_A0.1
+# linear hats (linear, DDMP) blow up on the ring with USL (small-mass nodes at the polar
+# rims); the same study with MUSL
+$study -options_file options/mms_ring.opts --h 0.05,0.025,0.0125,0.00625 --shapes linear,ddmp \
+  --ppc 1,2,3 --ranks 2 --set mms_amplitude=1e-4 --set mpm_scheme=musl \
+  --out docs/accuracy/ring_A1e-4_musl
