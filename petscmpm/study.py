@@ -62,6 +62,8 @@ def main(argv=None):
     ap.add_argument("--h", help="comma-separated cell sizes")
     ap.add_argument("--table", metavar="STEM",
                     help="instead: print the markdown table of a finished study STEM")
+    ap.add_argument("--replot", metavar="STEM",
+                    help="instead: redraw the figures of a finished study STEM")
     ap.add_argument("--shapes", default="linear", help="comma-separated -mpm_shape values")
     ap.add_argument("--ppc", default="2", help="comma-separated -mpm_ppc values")
     ap.add_argument("--ranks", type=int, default=1)
@@ -72,6 +74,8 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if a.table:
         return print(markdown_table(a.table))
+    if a.replot:
+        return replot(a.replot, a.title)
     if not (a.opts and a.h and a.out):
         ap.error("-options_file, --h and --out are required (or --table STEM)")
     hs = [float(s) for s in a.h.split(",")]
@@ -147,14 +151,21 @@ def markdown_table(stem):
 
 
 def plot(groups, out, title):
+    """Error against h and against the time-stepping wall time: one colour per method,
+    one line style per ppc, the legend (method, ppc, fitted rate) beside the panels."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    methods = list(dict.fromkeys(m for m, _ in groups))
+    ppcs = sorted({p for _, p in groups})
+    colour = {m: plt.cm.tab10(i % 10) for i, m in enumerate(methods)}
+    style = {p: ("-o", "--s", ":^", "-.v")[i % 4] for i, p in enumerate(ppcs)}
     for xkey, xlabel, suffix in (("h", "cell size h [m]", "error_vs_h"),
-                                 ("wall_time_s", "wall time [s]", "error_vs_time")):
-        fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+                                 ("loop_time_s", "time-stepping wall time [s]",
+                                  "error_vs_time")):
+        fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
         for ax, k in zip(axes, ERRORS, strict=True):
             for (method, ppc), rs in groups.items():
                 rs = [r for r in rs if r["status"] == "ok"]
@@ -164,21 +175,35 @@ def plot(groups, out, title):
                 y = [r[k] for r in rs]
                 lab = f"{method} ppc={ppc}"
                 if xkey == "h":
-                    lab += f" (rate {fitted_rate(x, y):.2f})"
-                ax.loglog(x, y, "o-", label=lab)
+                    lab += f" ({fitted_rate(x, y):.2f})"
+                ax.loglog(x, y, style[ppc], color=colour[method], ms=4, lw=1.2, label=lab)
             if xkey == "h":
                 x = np.array(sorted({r["h"] for rs in groups.values() for r in rs}))
                 y0 = np.nanmin([r[k] for rs in groups.values() for r in rs if r["h"] == x.max()])
                 if np.isfinite(y0):
-                    ax.loglog(x, y0 * (x / x.max()) ** 2, "k--", lw=0.8, label="slope 2")
+                    ax.loglog(x, y0 * (x / x.max()) ** 2, "k-", lw=0.6, label="slope 2")
             ax.set_xlabel(xlabel)
             ax.set_ylabel(k.replace("_", " "))
             ax.grid(True, which="both", alpha=0.3)
-            ax.legend(fontsize=7)
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="center left", bbox_to_anchor=(0.995, 0.5),
+                   fontsize=7, ncol=1 + len(labels) // 30, frameon=False)
         fig.suptitle(title)
         fig.tight_layout()
-        fig.savefig(f"{out}_{suffix}.png", dpi=110)
+        fig.savefig(f"{out}_{suffix}.png", dpi=110, bbox_inches="tight")
         plt.close(fig)
+
+
+def replot(stem, title=""):
+    """Redraw the figures of a finished study from STEM.csv."""
+    with open(stem + ".csv") as fh:
+        rows = list(csv.DictReader(fh))
+    groups = {}
+    for r in rows:
+        r = {k: (v if k in ("method", "status") else float(v)) for k, v in r.items()}
+        r["ppc"] = int(r["ppc"])
+        groups.setdefault((r["method"], r["ppc"]), []).append(r)
+    plot(groups, stem, title)
 
 
 if __name__ == "__main__":
