@@ -9,6 +9,17 @@ VORTEX = read_opts_file("mms_vortex.opts")
 VORTEX.pop("mpm_monitor")
 
 
+def blows_up(opts):
+    """True if the run stops with a blow-up error (J <= 0, non-finite state)."""
+    from petscmpm.errors import BlowUpError
+
+    try:
+        run_case(opts)
+    except BlowUpError:
+        return True
+    return False
+
+
 def test_vortex_small_rotation_converges_at_second_order_with_an_intact_ring():
     # Claim: with A = 0.05 rad (no extreme distortion) CPDI1's displacement error falls at
     # second order (measured 1.05e-2, 2.2e-3, 5.9e-4 for h = 1/8, 1/16, 1/32: rate 2.07; the
@@ -27,16 +38,10 @@ def test_vortex_full_rotation_cpdi2_keeps_the_ring_linear_mpm_does_not():
     # Claim (seed Fig. 97): at A = 1 rad and h = 0.125 m CPDI2 keeps every particle in the
     # ring's band (ring_integrity = 1, measured 1.0), uGIMP throws particles out (0.994)
     # and linear MPM inverts a particle before t = 1 s (blow-up error).
-    from petscmpm.errors import BlowUpError
-
     base = {**VORTEX, "mpm_h": 0.125}
     cpdi2 = run_case({**base, "mpm_shape": "cpdi2", "mpm_cpdi_reach": 4}).summary["errors"]
     ugimp = run_case({**base, "mpm_shape": "ugimp"}).summary["errors"]
-    try:
-        run_case({**base, "mpm_shape": "linear"})
-        linear_failed = False
-    except BlowUpError:
-        linear_failed = True
+    linear_failed = blows_up({**base, "mpm_shape": "linear"})
     PETSc.Sys.Print(f"\nring integrity: cpdi2 {cpdi2['ring_integrity']}, ugimp "
                     f"{ugimp['ring_integrity']}, linear blew up: {linear_failed}")
     assert all_true(cpdi2["ring_integrity"] == 1.0 and ugimp["ring_integrity"] < 1.0
@@ -51,15 +56,9 @@ def test_vortex_cpdi1_keeps_the_ring_at_three_quarters_of_a_radian_where_linear_
     # long across a curved flow) lose 11 % of the particles -- 0.89, whatever the time
     # step (0.1 or 0.02 h/c), ppc (3: 0.83) or velocity update (PIC: 0.875); 0.968 at
     # h = 0.0625 -- and only CPDI2 keeps the ring there (test above; docs/cases.md).
-    from petscmpm.errors import BlowUpError
-
     base = {**VORTEX, "mpm_h": 0.125, "mms_amplitude": 0.75}
     cpdi1 = run_case({**base, "mpm_shape": "cpdi1", "mpm_cpdi_reach": 4}).summary["errors"]
-    try:
-        run_case({**base, "mpm_shape": "linear"})
-        linear_failed = False
-    except BlowUpError:
-        linear_failed = True
+    linear_failed = blows_up({**base, "mpm_shape": "linear"})
     PETSc.Sys.Print(f"\nA = 0.75: cpdi1 ring integrity {cpdi1['ring_integrity']}, linear "
                     f"blew up: {linear_failed}")
     assert all_true(cpdi1["ring_integrity"] == 1.0 and linear_failed)
