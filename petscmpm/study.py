@@ -143,7 +143,10 @@ def markdown_table(stem):
         why = ""
         if stopped:
             first = next(x for x in mine if x["status"] != "ok")
-            why = f" ({first['status'].split(':')[0]})"
+            msg = first["status"]
+            cut = min((i for i in (msg.find(":"), msg.find(";"), msg.find(" at step"))
+                       if i > 0), default=len(msg))
+            why = f" ({msg[:min(cut, 40)]})"
         out.append(f"| {method} | {ppc} | {rate(r['rate_displacement_rms'])} | "
                    f"{rate(r['rate_velocity_rms'])} | {rate(r['rate_stress_rms'])} | {err} | "
                    f"{stopped}/{len(mine)}{why} |")
