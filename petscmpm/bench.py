@@ -112,13 +112,15 @@ def column(a):
 
 def filter_overhead(a):
     """Null-space filter time (its phase timer, the stress recomputation included) as a
-    fraction of the rest of the step, applied every step and every 10th; the phase ratio
-    within one run is immune to the run-to-run noise of comparing two wall times."""
+    share of the filtered step and as an overhead on the rest of the step, applied every
+    step and every 10th; phase ratios within one run are immune to the run-to-run noise of
+    comparing two wall times."""
     npart = float(a.particles.split(",")[0])
     ranks = int(a.ranks.split(",")[0])
-    print(f"| dim | shape | particles | plain step [ms] | filter [ms] | overhead every step "
-          f"| overhead every 10th step | ({ranks} ranks, {a.steps} steps) |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(f"| dim | shape | particles | plain step [ms] | filter [ms] | share of the filtered "
+          f"step | overhead every step | overhead every 10th step | ({ranks} ranks, "
+          f"{a.steps} steps) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for dim in (1, 2):
         for shape in a.shapes.split(","):
             if dim == 1:  # wave_1d: 2 points per cell on 0..2 m, CFL time step
@@ -137,7 +139,8 @@ def filter_overhead(a):
                 if every == 1:
                     fms = 1e3 * filt / max(1, s["steps"] - 1)
             print(f"| {dim} | {shape} | {s['particles']:.3g} | {ms:.1f} | {fms:.1f} | "
-                  f"{100 * share[0]:.0f} % | {100 * share[1]:.0f} % |", flush=True)
+                  f"{100 * share[0] / (1 + share[0]):.0f} % | {100 * share[0]:.0f} % | "
+                  f"{100 * share[1]:.0f} % |", flush=True)
 
 
 def schemes(a):
