@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from mpmtest import COMM, all_true, make_sim
+from mpmtest import COMM, all_true, make_sim, read_opts_file
 from petsc4py import PETSc
 
 BOX = {"mpm_case": "mms_vibration", "mms_amplitude": 0.0, "mpm_final_time": 1e-3}
@@ -190,3 +190,23 @@ def test_cpdi2_weights_and_gradients_on_random_quadrilaterals():
           and np.abs(c.gw.sum(axis=1)).max() < 1e-11
           and np.abs(ident - np.eye(2)[None]).max() < 1e-11)
     assert all_true(ok)
+
+
+def test_ddmp_gradient_reaches_only_nodes_with_mass_at_a_free_surface():
+    # Claim: DDMP's node-based gradient integrates over the occupied cells, so on the
+    # ring (polar rims cutting cells) no particle puts gradient weight on a node without
+    # mass (exactly 0 entries; the grid integrals of session 2 put up to 24 % of a rim
+    # particle's gradient on such nodes, 257 of 1008 particles at h = 0.025).
+    opts = read_opts_file("mms_ring.opts")
+    opts.pop("mpm_monitor")
+    sim = make_sim({**opts, "mpm_shape": "ddmp", "mpm_h": 0.025})
+    with sim.particles.access("x") as x:
+        sim.cache.resize(x.shape[0])
+        sim.shape.evaluate(sim.grid, x, sim.cache, sim.particles)
+    a = sim.assembly
+    a.assemble(sim.particles, sim.cache)
+    a.da.globalToLocal(a.glob, a.loc)  # the summed nodal masses, ghosts included
+    mass = a.loc.getArray(readonly=True).reshape(-1, a.dof)[:, 0]
+    g = np.abs(sim.cache.gw).sum(axis=2)
+    stray = int(np.count_nonzero((mass[sim.cache.idx] <= 0.0) & (g > 0.0)))
+    assert all_true(stray == 0), stray
