@@ -26,38 +26,16 @@ from petsc4py import PETSc
 
 
 @nb.njit(cache=True, inline="always")
-def _cell_hats(xp, lo, h, ncell, dim, c, N, dN):
-    """Cell c (per axis) of point xp and the 2^dim hats / gradients of its nodes, node
-    (a, b) at a + 2 b (x fastest)."""
-    inv_h = 1.0 / h
-    xi0 = 0.0
-    xi1 = 0.0
-    for d in range(dim):
-        s = (xp[d] - lo[d]) * inv_h
-        cd = int(np.floor(s))
-        if cd < 0:
-            cd = 0
-        elif cd > ncell[d] - 1:
-            cd = ncell[d] - 1
-        c[d] = cd
-        if d == 0:
-            xi0 = s - cd
-        else:
-            xi1 = s - cd
-    if dim == 1:
-        N[0], N[1] = 1.0 - xi0, xi0
-        dN[0, 0], dN[1, 0] = -inv_h, inv_h
-        return xi0, 0.0
-    for b in range(2):
-        nb_ = (1.0 - xi1) if b == 0 else xi1
-        db = -inv_h if b == 0 else inv_h
-        for a in range(2):
-            na = (1.0 - xi0) if a == 0 else xi0
-            da = -inv_h if a == 0 else inv_h
-            N[a + 2 * b] = na * nb_
-            dN[a + 2 * b, 0] = da * nb_
-            dN[a + 2 * b, 1] = na * db
-    return xi0, xi1
+def _axis(xd, lo, inv_h, ncell):
+    """(cell index, local coordinate) along one axis; scalars only (an array argument costs
+    a reference-count update per call, more than this arithmetic)."""
+    s = (xd - lo) * inv_h
+    c = int(np.floor(s))
+    if c < 0:
+        c = 0
+    elif c > ncell - 1:
+        c = ncell - 1
+    return c, s - c
 
 
 @nb.njit(cache=True)
@@ -116,13 +94,27 @@ def ddmp_evaluate(x, lo, h, ncell, gstart, gsize, G, idx, w, gw):
     grad S^bar_i(x) = sum_j S_j(x) G_ji / G_j0 (eq. 35-36), on the 4^dim nodes base - 1 ..
     base + 2 (x fastest)."""
     n, dim = x.shape
-    c = np.empty(dim, dtype=np.int64)
+    c = np.zeros(2, dtype=np.int64)
     N = np.empty(4)
-    dN = np.empty((4, 2))
+    dN = np.zeros((4, 2))
     nn = 2 ** dim
     nk = 4 ** dim
+    inv_h = 1.0 / h
     for p in range(n):
-        xi0, xi1 = _cell_hats(x[p], lo, h, ncell, dim, c, N, dN)
+        c[0], xi0 = _axis(x[p, 0], lo[0], inv_h, ncell[0])
+        xi1 = 0.0
+        if dim == 2:
+            c[1], xi1 = _axis(x[p, 1], lo[1], inv_h, ncell[1])
+        for jn in range(nn):  # the cell's hats, node (a, b) at a + 2 b
+            a, b = jn % 2, jn // 2
+            na = xi0 if a == 1 else 1.0 - xi0
+            da = inv_h if a == 1 else -inv_h
+            if dim == 1:
+                N[jn], dN[jn, 0] = na, da
+            else:
+                nb_ = xi1 if b == 1 else 1.0 - xi1
+                db = inv_h if b == 1 else -inv_h
+                N[jn], dN[jn, 0], dN[jn, 1] = na * nb_, da * nb_, na * db
         alpha = 4.0 * xi0 * (1.0 - xi0)
         if dim == 2:
             alpha *= 4.0 * xi1 * (1.0 - xi1)
