@@ -161,7 +161,7 @@ class DDMPShape:
     def nodes_per_particle(self) -> int:
         return 4 ** self.dim
 
-    def _integrals(self, grid, x, particles):
+    def _integrals(self, grid, x, particles, ncell):
         """The dual-domain integrals G on the local ghosted nodes, summed over the ranks."""
         if particles is None:
             raise ValueError("ddmp: the node-based gradient integrates over the cells the "
@@ -170,23 +170,26 @@ class DDMPShape:
         dm = grid.dm_with_dof(dof)
         if self._loc is None:
             self._loc, self._glob = dm.createLocalVec(), dm.createGlobalVec()
-        ncell = np.asarray(grid.ncells, dtype=np.int64)
         self._loc.zeroEntries()
         G = self._loc.getArray().reshape(-1, dof)
         cs, ce = grid.owned_cells()
-        if x.shape[0] == particles.local_size:  # x are the particles (every step)
-            cell_integrals(x, grid.lo, grid.h, ncell, cs, ce - cs, grid.ghost_start,
+
+        def add_cells_of(points):
+            cell_integrals(points, grid.lo, grid.h, ncell, cs, ce - cs, grid.ghost_start,
                            grid.ghost_size, G)
+
+        if x.shape[0] == particles.local_size:  # x are the particles (every step)
+            add_cells_of(x)
         else:  # other points (tests): the cells the particles occupy
             with particles.access("x") as xp:
-                cell_integrals(xp, grid.lo, grid.h, ncell, cs, ce - cs, grid.ghost_start,
-                               grid.ghost_size, G)
+                add_cells_of(xp)
         self._glob.zeroEntries()
         dm.localToGlobal(self._loc, self._glob, addv=PETSc.InsertMode.ADD_VALUES)
         dm.globalToLocal(self._glob, self._loc)
         return self._loc.getArray(readonly=True).reshape(-1, dof)
 
     def evaluate(self, grid, x, cache, particles=None):
-        G = self._integrals(grid, x, particles)
-        ddmp_evaluate(x, grid.lo, grid.h, np.asarray(grid.ncells, dtype=np.int64),
-                      grid.ghost_start, grid.ghost_size, G, cache.idx, cache.w, cache.gw)
+        ncell = np.asarray(grid.ncells, dtype=np.int64)
+        G = self._integrals(grid, x, particles, ncell)
+        ddmp_evaluate(x, grid.lo, grid.h, ncell, grid.ghost_start, grid.ghost_size, G,
+                      cache.idx, cache.w, cache.gw)
