@@ -44,7 +44,7 @@ class ImpactBar(Case):
         return {"xmin": "fixed", "xmax": "free"}
 
     def fields(self):
-        return [("body", 1, REAL)]
+        return [("body_force", 1, REAL)]
 
     def _c(self, sim):
         return sim.material.wave_speed()
@@ -58,7 +58,7 @@ class ImpactBar(Case):
 
     def body_force(self, sim, time):
         on = time < self.t_release * (1 - 1e-12)
-        with sim.particles.access("id", "mass", "body") as (ids, m, b):
+        with sim.particles.access("id", "mass", "body_force") as (ids, m, b):
             b[:] = 0.0
             hit = ids[:, 0] == self.loaded_id
             if on and hit.any():

@@ -60,7 +60,7 @@ class MMSRing(Case):
         return polar_points(R_IN, R_OUT, 0.0, 0.5 * math.pi, h, ppc)
 
     def fields(self):
-        return [("X0", 2, REAL), ("body", 2, REAL)]
+        return [("X0", 2, REAL), ("body_force", 2, REAL)]
 
     def _time(self, sim, t):
         w = math.sqrt(sim.material.E / sim.material.density) * math.pi / (R_IN + R_OUT)
@@ -93,7 +93,7 @@ class MMSRing(Case):
 
     def body_force(self, sim, time):
         mu, lam, rho = sim.material.mu, sim.material.lam, sim.material.density
-        with sim.particles.access("X0", "body") as (X, b):
+        with sim.particles.access("X0", "body_force") as (X, b):
             R, p, dp, d2p, s, sd, sdd, Frr, Ftt = self._polar(sim, X, time)
             lnJ = np.log(Frr * Ftt)
             Prr = mu * (Frr - 1 / Frr) + lam * lnJ / Frr

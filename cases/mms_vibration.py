@@ -46,7 +46,7 @@ class MMSVibration(Case):
         return {f: kind for f in ("xmin", "xmax", "ymin", "ymax")[: 2 * self.dim]}
 
     def fields(self):
-        return [("X0", self.dim, REAL), ("body", self.dim, REAL)]
+        return [("X0", self.dim, REAL), ("body_force", self.dim, REAL)]
 
     # -------------------------------------------------------- exact solution
     def _c(self, sim):
@@ -80,7 +80,7 @@ class MMSVibration(Case):
     def body_force(self, sim, time):
         c = self._c(sim)
         mu, lam, rho = sim.material.mu, sim.material.lam, sim.material.density
-        with sim.particles.access("X0", "body") as (X, b):
+        with sim.particles.access("X0", "body_force") as (X, b):
             u, _, _, Fd, J = self.exact(sim, X, time)
             dPdF = mu * (1.0 + 1.0 / Fd**2) + lam * (1.0 - np.log(J))[:, None] / Fd**2
             b[:] = -(c * math.pi) ** 2 * u + dPdF * 4 * math.pi**2 * u / rho

@@ -65,7 +65,7 @@ class MMSVortex(Case):
 
 
     def fields(self):
-        return [("X0", 2, REAL), ("body", 2, REAL)]
+        return [("X0", 2, REAL), ("body_force", 2, REAL)]
 
     def _c(self, sim):
         return math.sqrt(sim.material.E / sim.material.density)
@@ -101,7 +101,7 @@ class MMSVortex(Case):
 
     def body_force(self, sim, time):
         mu, rho = sim.material.mu, sim.material.density
-        with sim.particles.access("X0", "body") as (X, b):
+        with sim.particles.access("X0", "body_force") as (X, b):
             st = self._state(sim, X, time)
             R = st["R"]
             bR = -R * st["alpha_t"] ** 2 + mu * st["gamma"] ** 2 / (rho * R)

@@ -55,12 +55,12 @@ class VerticalCut(Case):
         return lambda X: (X[:, 0] <= W) & (X[:, 1] <= H)
 
     def fields(self):
-        return [("X0", 2, REAL), ("body", 2, REAL)]
+        return [("X0", 2, REAL), ("body_force", 2, REAL)]
 
     def body_force(self, sim, time):
         """Gravity -g e_y, ramped linearly over the first ``ramp`` seconds."""
         f = min(time / self.ramp, 1.0) if self.ramp > 0 else 1.0
-        with sim.particles.access("body") as b:
+        with sim.particles.access("body_force") as b:
             b[:, 0] = 0.0
             b[:, 1] = -self.g * f
 

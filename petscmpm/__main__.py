@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 
@@ -19,9 +20,16 @@ def main(argv=None) -> int:
     from petscmpm.simulation import Simulation
 
     reader = OptionReader(PETSc.Options())
+    files = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "-options_file"]
+    reader.base_dir = os.path.dirname(os.path.abspath(files[-1])) if files else os.getcwd()
     try:
         if want_help:
             return _help(reader, PETSc)
+        if PETSc.Options().hasName("mpm_stages"):
+            from petscmpm.stages import run_stages, stage_files
+
+            run_stages(reader, stage_files(reader, reader.base_dir))
+            return 0
         sim = Simulation(reader)
         sim.run()
     except UserError as err:

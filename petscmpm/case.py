@@ -53,11 +53,40 @@ class Case:
         """Extra particle fields (name, block size, dtype) the case needs."""
         return []
 
+    def material_set(self):
+        """A material per body (``MaterialSet``), or None: one material from -mpm_material."""
+        return None
+
+    def seed(self, sim):
+        """Seed the particles itself and return their domain half vectors (n, dim, dim) or
+        None; NotImplemented leaves the seeding to ``region`` / ``seed_points``."""
+        return NotImplemented
+
+    def after_setup(self, sim):
+        """Once particles and materials hold their initial state (initial stress, ...)."""
+
+    def before_step(self, sim, time):
+        """Before the step that starts at ``time`` (excavations, ...)."""
+
+    def summary(self, sim) -> dict:
+        """Entries the case adds to the run summary."""
+        return {}
+
+    def state(self) -> dict:
+        """Scalars a checkpoint keeps so that a continued run behaves as an uninterrupted one."""
+        return {}
+
+    def restore_state(self, state):
+        """Take back what ``state`` gave (restart, next stage)."""
+
+    def adopt(self, sim, missing):
+        """After a restore that lacked the particle fields ``missing``: set the case's."""
+
     def initialize(self, sim):
         """Set the initial particle state (velocity, F, ...)."""
 
     def body_force(self, sim, time):
-        """Fill the 'body' field (body acceleration) at ``time``, if the case has one."""
+        """Fill the 'body_force' field (body acceleration) at ``time``, if the case has one."""
 
     def after_step(self, sim, time):
         """Observe the state after a completed step (records, histories)."""

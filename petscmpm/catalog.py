@@ -12,15 +12,28 @@ def declare_all(reader):
     """Declare the core options and those of every registered plugin on ``reader``."""
     from dataclasses import replace
 
+    from petscmpm.bodies import body_options
     from petscmpm.imls import OPTIONS as IMLS_OPTIONS
     from petscmpm.materials.base import ELASTIC_OPTIONS
     from petscmpm.nullspace import OPTIONS as FILTER_OPTIONS
+    from petscmpm.options import Option
     from petscmpm.registry import Registry
     from petscmpm.simulation import core_options
 
     registry = Registry()
     reader.declare(*core_options(registry))
     reader.declare(*ELASTIC_OPTIONS, *FILTER_OPTIONS, *IMLS_OPTIONS)
+    # the scene's per-body and per-region templates (NAME: a body or region name)
+    reader.declare(*body_options("body_NAME_", 2, registry.names("materials")))
+    reader.declare(
+        Option("body_NAME_PARAM", "real", "the material's", "body: the material's parameter "
+               "-mpm_PARAM for this body (-body_clay_E, -body_clay_tresca_su, ...)"),
+        Option("body_NAME_profile_PARAM", "reals", (), "body: PARAM piecewise linear in "
+               "elevation, z1,v1,z2,v2,... (z increasing; constant beyond the ends)"),
+        Option("scene_bc_NAME_region", "string", "", "scene: region (geometry syntax) of a "
+               "boundary condition on the grid nodes inside it"),
+        Option("scene_bc_NAME_kind", "string", "", "scene: fixed|fix_x|fix_y|velocity:vx,vy "
+               "for -scene_bc_NAME_region"))
     seen = {}  # option name -> [(plugin, Option)]: cases may share a name (-mms_amplitude)
     for kind in ("shapes", "materials", "steppers", "cases"):
         for name in registry.names(kind):

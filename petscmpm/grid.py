@@ -62,6 +62,8 @@ class Grid:
             stride *= self._proc_sizes[d]
         self.bcs = dict(bcs)
         self.bc_mask = self._bc_mask()
+        # prescribed nodal velocity on constrained components (region BCs; 0 = fixed)
+        self.bc_velocity = np.zeros_like(self.bc_mask)
 
     def dm_with_dof(self, dof):
         """A DMDA with the same layout and ``dof`` values per node (made once, then kept)."""

@@ -105,6 +105,10 @@ class OptionReader:
     prefixes: set = field(default_factory=lambda: {"mpm_"})
     solver_allowed: bool = False
     known_elsewhere: set = field(default_factory=set)  # options of plugins this run skips
+    # in a run of stages (petscmpm.stages): "early" stages refuse only unknown names, the
+    # "last" refuses what no stage read; None: a single run
+    stage_mode: str | None = None
+    base_dir: str = ""  # directory of the (last) -options_file: relative paths start there
 
     def declare(self, *opts: Option) -> None:
         for o in opts:
@@ -128,24 +132,39 @@ class OptionReader:
 
     def check_left(self) -> None:
         """Refuse options that nothing read: unknown names, or options this run does not use."""
+        early = self.stage_mode == "early"
         for name, raw in self.database.getAll().items():
             if name in self.used:
                 continue
             if any(name.startswith(p) for p in self.prefixes):
-                if name in self.declared or name in self.known_elsewhere:
+                if name in self.declared or name in self.known_elsewhere \
+                        or self._another_materials(name):
+                    if early:
+                        continue  # a later stage may read it
                     raise UserError(f"option -{name} {raw}: not used by this run "
                                     "(another choice of method or case makes it meaningful)")
-                near = sorted(n for n in self.declared if n.split("_")[0] == name.split("_")[0])
+                # body options: the body's own (-body_NAME_*); else the family's (-mpm_*)
+                head = "_".join(name.split("_")[:2]) + "_" if name.startswith("body_") \
+                    else name.split("_")[0] + "_"
+                near = sorted(n for n in self.declared if n.startswith(head))
                 hint = f"; known options with this prefix: -{' -'.join(near)}" if near else ""
                 raise UserError(f"option -{name} {raw}: unknown option{hint} (see -help)")
             if name.startswith(PETSC_GENERAL_PREFIXES):
                 continue
             if name.startswith(PETSC_SOLVER_PREFIXES):
-                if self.solver_allowed:
+                if self.solver_allowed or early:
                     continue
                 raise UserError(f"option -{name} {raw}: not used by this run "
                                 "(the chosen stepper has no SNES/KSP solver)")
             raise UserError(f"option -{name} {raw}: unknown option (see -help)")
+
+    def _another_materials(self, name):
+        """-body_NAME_X where -mpm_X is a parameter of some material (another body's or
+        another stage's choice of material would read it)."""
+        if not name.startswith("body_"):
+            return False
+        rest = name[5:].split("_", 1)
+        return len(rest) == 2 and "mpm_" + rest[1] in self.known_elsewhere
 
     def help_text(self) -> str:
         lines = ["petscmpm options (value: default; meaning):"]
@@ -156,3 +175,34 @@ class OptionReader:
                 d = ",".join(repr(v) for v in d)
             lines.append(f"  -{name} <{d}>  {o.help}  [{o.allowed()}]")
         return "\n".join(lines)
+
+
+class PrefixedReader:
+    """The options of one body seen by a plugin that asks for its ``mpm_`` names: an option
+    declared as ``mpm_X`` is declared and read as ``<prefix>X`` (``-body_clay_E`` for the
+    clay's ``mpm_E``).  Everything else goes to the reader it wraps."""
+
+    def __init__(self, reader, prefix):
+        self.reader = reader
+        self.prefix = prefix
+        self.names = {}  # mpm_ name -> prefixed name
+
+    def _map(self, name):
+        return self.prefix + name.removeprefix("mpm_")
+
+    def declare(self, *opts):
+        from dataclasses import replace
+
+        for o in opts:
+            mapped = self._map(o.name)
+            self.names[o.name] = mapped
+            self.reader.declare(replace(o, name=mapped))
+
+    def get(self, name):
+        return self.reader.get(self.names.get(name, self._map(name)))
+
+    def is_set(self, name):
+        return self.reader.is_set(self.names.get(name, self._map(name)))
+
+    def __getattr__(self, attr):
+        return getattr(self.reader, attr)

@@ -52,6 +52,10 @@ class Particles:
         self.deleted = 0  # particles removed by the 'delete' outside-grid policy, all ranks
         self._owner = None  # scratch: owner rank per particle (classify)
         self._nmove = None  # particles to send, valid from handle_outside until migrate
+        # scenes of several bodies keep each rank's particles grouped by the integer field
+        # 'body' (materials then work on contiguous ranges): see group_by_body
+        self.nbodies = 0
+        self.body_start = np.zeros(1, dtype=np.int64)
 
     # --------------------------------------------------------------- access
     @property
@@ -88,6 +92,48 @@ class Particles:
             mine = int(ids[local_index, 0]) if local_index >= 0 else -1
         found = [i for i in self.comm.tompi4py().allgather(mine) if i >= 0]
         return min(found) if found else -1
+
+    def body_range(self, b):
+        """(start, stop) of body ``b``'s particles on this rank (grouped by body)."""
+        return int(self.body_start[b]), int(self.body_start[b + 1])
+
+    def group_by_body(self, nbodies=None):
+        """Reorder this rank's particles so that each body's are contiguous and in body
+        order (a stable counting sort of every field, done only when the order is broken:
+        after seeding, migration or removals).  Sets ``body_start``."""
+        if nbodies is not None:
+            self.nbodies = int(nbodies)
+        if self.nbodies == 0:
+            return
+        with self.access("body") as body:
+            start, grouped = _body_starts(body[:, 0], self.nbodies)
+            perm = None if grouped else _counting_sort(body[:, 0], start)
+        self.body_start = start
+        if perm is None:
+            return
+        for name in self.fields:
+            with self.access(name) as a:
+                a[:] = a[perm]
+
+    def fill(self, X, vol, mass, ids, body=None):
+        """Replace this rank's particles by the given ones (undeformed, at rest)."""
+        n = X.shape[0]
+        self.swarm.setLocalSizes(n, max(16, n // 10))
+        with self.access("x", "v", "mass", "vol0", "F", "stress", "id") as (x, v, m, v0, F, s, i):
+            x[:] = X
+            v[:] = 0.0
+            v0[:, 0] = vol
+            m[:, 0] = mass
+            F[:] = np.eye(self.dim).reshape(-1)
+            s[:] = 0.0
+            i[:, 0] = ids
+        if self.has("X0"):
+            with self.access("X0") as x0:
+                x0[:] = X
+        if body is not None:
+            with self.access("body") as b:
+                b[:, 0] = body
+        return self.comm.tompi4py().allreduce(n)
 
     # -------------------------------------------------------------- seeding
     def seed(self, grid, ppc, density, inside=None):
@@ -186,11 +232,17 @@ class Particles:
                             f"x = {[round(c, 6) for c in where]} (grid {grid.lo.tolist()}.."
                             f"{grid.hi.tolist()}); use -mpm_outside delete to remove such "
                             "particles")
-        for p in out[::-1]:
-            self.swarm.removePointAtIndex(int(p))
+        self.remove(out)
         self.deleted += nout
-        self._nmove = None
         return nout
+
+    def remove(self, rows):
+        """Remove this rank's particles at the local indices ``rows`` (not collective)."""
+        for p in np.sort(np.asarray(rows, dtype=np.int64))[::-1]:
+            self.swarm.removePointAtIndex(int(p))
+        self._nmove = None
+        if len(rows):
+            self.group_by_body()
 
     def migrate(self, grid):
         """Send every particle to the rank owning its cell (any distance). Collective.
@@ -213,6 +265,7 @@ class Particles:
         finally:
             self.swarm.restoreField("DMSwarm_rank")
         self.swarm.migrate(remove_sent_points=True)
+        self.group_by_body()
         return moving
 
 
@@ -242,3 +295,29 @@ def _classify(x, lo, hi, h, ncells, cell_rank_offset, me, owner):
             if r != me:
                 nmove += 1
     return nout, nmove
+
+
+@nb.njit(cache=True)
+def _body_starts(body, nb_):
+    """Start of each body's range (nb_ + 1 entries) and whether ``body`` is non-decreasing."""
+    count = np.zeros(nb_ + 1, dtype=np.int64)
+    grouped = True
+    for p in range(body.shape[0]):
+        count[body[p] + 1] += 1
+        if p and body[p] < body[p - 1]:
+            grouped = False
+    for b in range(nb_):
+        count[b + 1] += count[b]
+    return count, grouped
+
+
+@nb.njit(cache=True)
+def _counting_sort(body, start):
+    """Stable permutation putting the particles in body order (O(n))."""
+    fill = start[:-1].copy()
+    perm = np.empty(body.shape[0], dtype=np.int64)
+    for p in range(body.shape[0]):
+        b = body[p]
+        perm[fill[b]] = p
+        fill[b] += 1
+    return perm

@@ -39,7 +39,7 @@ def _builtin(kind: str) -> dict:
             "genalpha": "petscmpm.steppers.explicit:GenAlphaStepper",
             "implicit": "petscmpm.steppers.implicit:ImplicitStepper",
         },
-        "cases": {},
+        "cases": {"scene": "petscmpm.scene:Scene"},
     }[kind]
 
 

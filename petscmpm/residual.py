@@ -86,8 +86,8 @@ class ResidualAssembly:
         self.loc.zeroEntries()
         la = self.loc.getArray().reshape(-1, self.dof)
         names = ["x", "mass", "vol0", "F", "stress", *self.vectors]
-        if particles.has("body"):
-            names.append("body")
+        if particles.has("body_force"):
+            names.append("body_force")
         with particles.access(*names) as views:
             fv = dict(zip(names, views, strict=True))
             if velocity is not None:
@@ -99,7 +99,7 @@ class ResidualAssembly:
                                  transfer.AFFINE_NONE if affine is None else affine_kind,
                                  fv["x"], g.lo, g.h, g.ghost_start, g.ghost_size, fv["vol0"],
                                  fv["F"], fv["stress"] if stress is None else stress,
-                                 fv.get("body", self.no_body), self.gravity, mode, la)
+                                 fv.get("body_force", self.no_body), self.gravity, mode, la)
         stray_id = particles.flagged_id(stray)
         if stray_id >= 0:
             raise RuntimeError(f"P2G: particle id {stray_id} reaches nodes outside its rank's "

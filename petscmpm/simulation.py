@@ -57,6 +57,14 @@ def core_options(registry):
                "last step only)", minimum=0),
         Option("mpm_output_fields", "string", "v,stress", "comma-separated particle fields "
                "written besides x and id"),
+        Option("mpm_checkpoint", "string", "", "checkpoint file stem: STEM-<step>.h5, "
+               "written atomically, the last two kept (empty = none)"),
+        Option("mpm_checkpoint_interval", "int", 0, "steps between checkpoints (0 = at the "
+               "end of the run only)", minimum=0),
+        Option("mpm_stages", "string", "", "run as stages: comma-separated options files "
+               "applied in turn on top of these options (petscmpm.stages)"),
+        Option("mpm_restart", "string", "", "continue from this checkpoint file (time, step, "
+               "particles, stepper state); -mpm_final_time and -mpm_max_steps stay totals"),
         *[Option(f"mpm_bc_{f}", "choice", "", f"boundary condition on the {f} face "
                  "(default: the case's, else free)", choices=BC_KINDS) for f in FACES],
     )
@@ -65,13 +73,16 @@ def core_options(registry):
 class Simulation:
     """Everything one run needs; two Simulations in one process do not share state."""
 
-    def __init__(self, reader, comm=None):
+    def __init__(self, reader, comm=None, handoff=None):
+        """``handoff``: the state (``io.checkpoint.collect``) a previous stage ended with."""
         self.comm = comm or PETSc.COMM_WORLD
         self.mpi = self.comm.tompi4py()
         self.reader = reader
         self.registry = Registry()
         reader.declare(*core_options(self.registry))
         get = reader.get
+        # a continued run (restart or a later stage) appends to its output files
+        self.continuing = handoff is not None or reader.is_set("mpm_restart")
         self.dim = int(get("mpm_dim"))
         self.case_name = get("mpm_case")
         case_cls = self.registry.get("cases", self.case_name, "mpm_case")
@@ -86,9 +97,11 @@ class Simulation:
         self.shape_name = get("mpm_shape")
         self.shape = self.registry.get("shapes", self.shape_name, "mpm_shape")(
             reader, self.dim, self.ppc)
-        mat_name = get("mpm_material") or self.case.default_material
-        self.material = self.registry.get("materials", mat_name, "mpm_material")(
-            reader, self.dim, self.case.material_parameters())
+        self.material = self.case.material_set()
+        if self.material is None:
+            mat_name = get("mpm_material") or self.case.default_material
+            self.material = self.registry.get("materials", mat_name, "mpm_material")(
+                reader, self.dim, self.case.material_parameters())
         self.final_time = get("mpm_final_time")
         self.max_steps = get("mpm_max_steps")
         gravity = self.case.gravity()
@@ -116,7 +129,10 @@ class Simulation:
         self.grid = Grid(self.comm, self.dim, lo, hi, self.h, stencil, bcs)
 
         self.stepper = stepper_cls(reader, self)
-        reader.solver_allowed = getattr(self.stepper, "uses_solver", False)
+        uses_solver = getattr(self.stepper, "uses_solver", False)
+        # in a run of stages a solver option counts as used if any stage had a solver
+        reader.solver_allowed = uses_solver or (reader.stage_mode is not None
+                                                and reader.solver_allowed)
         self.filter = None
         if get("mpm_filter") == "nullspace":
             from petscmpm.nullspace import NullSpaceFilter
@@ -126,18 +142,23 @@ class Simulation:
         fields = core_fields(self.dim) + self.shape.fields() + self.material.fields()
         fields += self.stepper.fields() + self.case.fields()
         self.particles = Particles(self.comm, self.dim, fields)
-        points = self.case.seed_points(self.h, self.ppc)
-        domains = None
-        if points is None:
-            self.particles.seed(self.grid, self.ppc, self.material.density, self.case.region())
-        else:
-            X, vol, *rest = points
-            _, domains = self.particles.seed_points(self.grid, X, vol, self.material.density,
-                                                    rest[0] if rest else None)
+        domains = self.case.seed(self)
+        if domains is NotImplemented:
+            domains = None
+            points = self.case.seed_points(self.h, self.ppc)
+            if points is None:
+                self.particles.seed(self.grid, self.ppc, self.material.density,
+                                    self.case.region())
+            else:
+                X, vol, *rest = points
+                _, domains = self.particles.seed_points(self.grid, X, vol,
+                                                        self.material.density,
+                                                        rest[0] if rest else None)
         if hasattr(self.shape, "initialize"):
             self.shape.initialize(self.particles, self.grid, domains)
+        self.mass_tol_fraction = get("mpm_mass_tol")
         particle_mass = self.material.density * (self.h / self.ppc) ** self.dim
-        self.mass_tol = get("mpm_mass_tol") * particle_mass
+        self.mass_tol = self.mass_tol_fraction * particle_mass
         self.timers = PhaseTimers()
         self.cache = ShapeCache(self.shape.nodes_per_particle(), self.dim)
         self.assembly = ResidualAssembly(self.grid, gravity, self.stepper.p2g_vectors)
@@ -146,14 +167,33 @@ class Simulation:
         stem = get("mpm_output")
         self.output_interval = get("mpm_output_interval")
         names = [s for s in get("mpm_output_fields").split(",") if s]
+        if self.particles.has("body") and not reader.is_set("mpm_output_fields"):
+            names.append("body")
         for s in names:
             if s not in self.particles.fields:
                 raise UserError(f"option -mpm_output_fields: value {s!r} is not allowed; "
                                 f"fields of this run: {','.join(sorted(self.particles.fields))}")
         self.writer = OutputWriter(self, stem, names) if stem else None
 
+        self.time = 0.0
+        self.step_count = 0
         self.case.initialize(self)
         self.material.initialize(self.particles)
+        if self.particles.nbodies:  # bodies of their own density and spacing
+            with self.particles.access("mass") as m:
+                lightest = self.mpi.allreduce(float(m.min(initial=np.inf)), op=_min())
+            self.mass_tol = self.mass_tol_fraction * lightest
+        self.checkpoint_stem = get("mpm_checkpoint")
+        self.checkpoint_every = get("mpm_checkpoint_interval") if self.checkpoint_stem else 0
+        restart = get("mpm_restart")
+        self.restarted = bool(restart) or handoff is not None
+        if self.restarted:
+            from petscmpm.io import checkpoint
+
+            state = handoff if handoff is not None else checkpoint.read(restart, self.mpi)
+            self._adopt(checkpoint.restore(self, state))
+        self.run_start = (self.time, self.step_count)
+        self.case.after_setup(self)
         # the initial state may have moved particles (an initial displacement) out of the
         # cells they were seeded in: send them to their owners before the first P2G
         self.particles.handle_outside(self.grid, self.outside, 0, 0.0)
@@ -163,9 +203,21 @@ class Simulation:
 
         reader.known_elsewhere = set(declare_all(OptionReader(reader.database)).declared)
         reader.check_left()
-        self.time = 0.0
-        self.step_count = 0
         self.migrated = initially_migrated
+
+    def _adopt(self, missing):
+        """After a restore: state the checkpoint did not hold (another material or shape
+        in this stage) is initialised from what it did hold."""
+        if not missing:
+            return
+        if hasattr(self.shape, "initialize") and any(
+                f in missing for f, _, _ in self.shape.fields()):
+            self.shape.initialize(self.particles, self.grid, None)
+        if "X0" in missing:
+            with self.particles.access("x", "X0") as (x, X0):
+                X0[:] = x
+        self.case.adopt(self, missing)
+        self.material.adopt(self.particles, missing)
 
     # -------------------------------------------------------------- queries
     def energies(self):
@@ -220,14 +272,17 @@ class Simulation:
         self._print(f"petscmpm: case {self.case_name}, dim {self.dim}, {self.grid.ncells} cells "
                     f"(h = {self.h:g} m), {self.particles.global_size} particles "
                     f"({self.shape_name}, {self.material.name}), {self.comm.getSize()} ranks")
+        if self.writer and self.restarted:
+            self.writer.resume(self.step_count)
         self._write_output()
-        self._energy_row(open_file=True)
+        self._energy_row(open_file=not self.restarted)
         loop_start = None
         while self.time < self.final_time * (1 - 1e-14) and self.step_count < self.max_steps:
-            if self.step_count == 1:  # JIT compilation happened in the first step
+            if self.step_count == self.run_start[1] + 1:  # the first step compiled the JIT
                 self.mpi.Barrier()
                 loop_start = (wallclock.perf_counter(), self.step_count)
                 self.timers.counting = True
+            self.case.before_step(self, self.time)
             dt = self.stepper.next_dt(self, self.final_time - self.time)
             self.case.body_force(self, self.time)
             self.stepper.step(self, dt, self.step_count, self.time)
@@ -247,13 +302,18 @@ class Simulation:
                             f"W_ext {e['external_work']:.6e}  E_total {e['total']:.6e}")
             if self.output_interval and self.step_count % self.output_interval == 0:
                 self._write_output()
+            if self.checkpoint_every and self.step_count % self.checkpoint_every == 0:
+                self.write_checkpoint()
         self.mpi.Barrier()
         t_end = wallclock.perf_counter()
         self.timers.counting = False
         if not self.output_interval or self.step_count % self.output_interval:
             self._write_output()
+        if self.checkpoint_stem and (not self.checkpoint_every
+                                     or self.step_count % self.checkpoint_every):
+            self.write_checkpoint()
         if loop_start is None:
-            loop_start = (t0, 0)
+            loop_start = (t0, self.run_start[1])
         loop_steps = self.step_count - loop_start[1]
         loop_time = max(t_end - loop_start[0], 1e-30)
         self.summary = {
@@ -283,6 +343,7 @@ class Simulation:
         errors = self.case.errors(self, self.time)
         if errors is not None:
             self.summary["errors"] = errors
+        self.summary.update(self.case.summary(self))
         if self.summary_file and self.mpi.rank == 0:
             with open(self.summary_file, "w") as fh:
                 json.dump(self.summary, fh, indent=2)
@@ -292,10 +353,19 @@ class Simulation:
                     + (f"; errors {errors}" if errors else ""))
         return self.summary
 
+    def write_checkpoint(self):
+        from petscmpm.io import checkpoint
+
+        with self.timers("Output"):
+            return checkpoint.write(self, self.checkpoint_stem)
+
     def _energy_row(self, open_file=False):
-        """One row of the energy/momentum time series (collective; rank 0 writes)."""
+        """One row of the energy/momentum time series (collective; rank 0 writes).  A
+        continued run keeps the rows before its first step and appends."""
         if not self.energy_file:
             return
+        if not open_file and self.restarted and self.step_count == self.run_start[1]:
+            _truncate_csv(self.energy_file, self.step_count, self.mpi)
         e, p = self.energies(), self.momenta()
         if self.mpi.rank != 0:
             return
@@ -316,8 +386,29 @@ class Simulation:
     def _print(self, msg):
         PETSc.Sys.Print(msg, comm=self.comm)
 
+    log = _print
+
+
+def _truncate_csv(path, step, mpi):
+    """Keep the header and the rows of steps before ``step`` (rank 0)."""
+    import os
+
+    if mpi.rank != 0 or not os.path.isfile(path):
+        return
+    with open(path) as fh:
+        lines = fh.readlines()
+    keep = lines[:1] + [ln for ln in lines[1:] if float(ln.split(",", 1)[0]) < step]
+    with open(path, "w") as fh:
+        fh.writelines(keep)
+
 
 def _max():
     from mpi4py import MPI
 
     return MPI.MAX
+
+
+def _min():
+    from mpi4py import MPI
+
+    return MPI.MIN

@@ -50,13 +50,34 @@ class OutputWriter:
         da = sim.assembly.da
         self.natural = da.createNaturalVec()
         self.scatter, self.zero = PETSc.Scatter.toZero(self.natural)
-        if sim.mpi.rank == 0:
+        resuming = sim.continuing and os.path.isfile(self.h5name)
+        if sim.mpi.rank == 0 and not resuming:
             import h5py
             d = os.path.dirname(os.path.abspath(self.h5name))
             os.makedirs(d, exist_ok=True)
             with h5py.File(self.h5name, "w") as f:
                 f.attrs["case"] = sim.case_name
                 f.attrs["dim"] = sim.dim
+        sim.mpi.Barrier()
+
+    def resume(self, step):
+        """Continue the file of an interrupted run: keep its outputs before ``step`` (the
+        restart step is written again), drop the later ones.  Collective."""
+        sim = self.sim
+        if sim.mpi.rank == 0:
+            import h5py
+
+            with h5py.File(self.h5name, "a") as f:
+                kept = []
+                for group in ("particles", "grid"):
+                    g = f.require_group(group)
+                    for key in list(g):
+                        if int(key) >= step:
+                            del g[key]
+                for key in sorted(f["particles"]):
+                    gp = f["particles"][key]
+                    kept.append((int(key), float(gp.attrs["time"]), gp["points"].shape[0]))
+            self.steps = kept
         sim.mpi.Barrier()
 
     def _grid_fields(self):

@@ -71,14 +71,17 @@ def relative_pk1(H, sigma, P):
 
 
 @nb.njit(cache=True)
-def neo_hookean_tangent(Ft, Fn, lam, mu, T):
-    """A_Δ (n, dim^4), index ((a*dim + A)*dim + b)*dim + B, for the neo-Hookean solid."""
+def neo_hookean_tangent(Ft, Fn, lame, T):
+    """A_Δ (n, dim^4), index ((a*dim + A)*dim + b)*dim + B, for the neo-Hookean solid;
+    ``lame`` rows [λ, μ] (one, or one per particle)."""
     n, dd = Ft.shape
     dim = 1 if dd == 1 else 2
     Fi = np.empty(dd)
     Fn_inv = np.empty(dd)
     A0 = np.empty(dd * dd)
     for p in range(n):
+        q = p if lame.shape[0] > 1 else 0
+        lam, mu = lame[q, 0], lame[q, 1]
         J = _inv(Ft[p], dim, Fi)
         Jn = _inv(Fn[p], dim, Fn_inv)
         c = mu - lam * math.log(J)
@@ -104,8 +107,11 @@ def neo_hookean_tangent(Ft, Fn, lam, mu, T):
 
 
 @nb.njit(cache=True)
-def linear_elastic_tangent(n, dim, lam, mu, T):
+def linear_elastic_tangent(n, dim, lame, T):
+    """A = lambda d_aA d_bB + mu (d_ab d_AB + d_aB d_Ab); ``lame`` rows [lambda, mu]."""
     for p in range(n):
+        q = p if lame.shape[0] > 1 else 0
+        lam, mu = lame[q, 0], lame[q, 1]
         for a in range(dim):
             for A in range(dim):
                 for b in range(dim):
@@ -121,11 +127,15 @@ def linear_elastic_tangent(n, dim, lam, mu, T):
 
 
 @nb.njit(cache=True)
-def linear_elastic_trial(H, eps_n, lam, mu, eps_t, sigma):
-    """ε_trial = ε^n + sym H, σ = λ tr ε I + 2 μ ε (plane strain / uniaxial strain)."""
+def linear_elastic_trial(H, eps_n, lame, sigma0, eps_t, sigma):
+    """ε_trial = ε^n + sym H, σ = σ_0 + λ tr ε I + 2 μ ε (plane strain / uniaxial strain);
+    ``lame`` rows [λ, μ] (one, or one per particle), ``sigma0`` (n, dd) or empty."""
     n, dd = H.shape
     dim = 1 if dd == 1 else 2
+    pre = sigma0.shape[0] == n and n > 0
     for p in range(n):
+        q = p if lame.shape[0] > 1 else 0
+        lam, mu = lame[q, 0], lame[q, 1]
         tr = 0.0
         for a in range(dim):
             for b in range(dim):
@@ -134,6 +144,6 @@ def linear_elastic_trial(H, eps_n, lam, mu, eps_t, sigma):
                 if a == b:
                     tr += e
         for a in range(dd):
-            sigma[p, a] = 2.0 * mu * eps_t[p, a]
+            sigma[p, a] = 2.0 * mu * eps_t[p, a] + (sigma0[p, a] if pre else 0.0)
         for a in range(dim):
             sigma[p, a * dim + a] += lam * tr

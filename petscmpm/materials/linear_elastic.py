@@ -1,6 +1,7 @@
 """Small-strain linear elasticity in rate form.
 
-eps += dt sym(L),  sigma = lambda tr(eps) I + 2 mu eps  (plane strain in 2D).
+eps += dt sym(L),  sigma = sigma_0 + lambda tr(eps) I + 2 mu eps  (plane strain in 2D),
+with the initial stress sigma_0 of a prestressed scene (zero otherwise).
 """
 
 from __future__ import annotations
@@ -9,18 +10,23 @@ import numba as nb
 import numpy as np
 
 from petscmpm.materials import implicit_kernels as ik
-from petscmpm.materials.base import ElasticBase
+from petscmpm.materials.base import ElasticBase, row
 from petscmpm.particles import REAL
 from petscmpm.transfer import update_f_row
 
 
 @nb.njit(cache=True)
-def _update(L, dt, lam, mu, F, eps, stress):
-    """F <- (I + dt L) F, eps += dt sym(L), sigma = lambda tr(eps) I + 2 mu eps, in one pass."""
+def _update(L, dt, lame, F, eps, stress0, stress):
+    """F <- (I + dt L) F, eps += dt sym(L), sigma = sigma_0 + lambda tr(eps) I + 2 mu eps,
+    in one pass; ``lame`` rows [lambda, mu] (one, or one per particle), ``stress0`` (n, dd)
+    or empty."""
     n, dd = eps.shape
     dim = 1 if dd == 1 else 2
     Fn = np.empty(dd)
+    pre = stress0.shape[0] == n and n > 0
     for p in range(n):
+        q = row(lame, p)
+        lam, mu = lame[q, 0], lame[q, 1]
         if dt != 0.0:
             update_f_row(L, dt, F, p, dim, Fn)
             for a in range(dim):
@@ -33,16 +39,21 @@ def _update(L, dt, lam, mu, F, eps, stress):
             stress[p, a] = 2.0 * mu * eps[p, a]
         for a in range(dim):
             stress[p, a * dim + a] += lam * tr
+        if pre:
+            for a in range(dd):
+                stress[p, a] += stress0[p, a]
 
 
 @nb.njit(cache=True)
-def _energy(vol0, eps, stress):
-    """sum_p V_p^0 sigma:eps / 2 (seed eq. 99, small strain)."""
+def _energy(vol0, eps, stress0, stress):
+    """sum_p V_p^0 (sigma + sigma_0):eps / 2 (seed eq. 99, small strain: the elastic
+    energy plus the work of the initial stress sigma_0)."""
     e = 0.0
+    pre = stress0.shape[0] == eps.shape[0]
     for p in range(eps.shape[0]):
         s = 0.0
         for a in range(eps.shape[1]):
-            s += stress[p, a] * eps[p, a]
+            s += (stress[p, a] + (stress0[p, a] if pre else 0.0)) * eps[p, a]
         e += 0.5 * vol0[p, 0] * s
     return e
 
@@ -51,19 +62,21 @@ class LinearElastic(ElasticBase):
     name = "linear_elastic"
     small_strain = True  # the implicit internal force uses sigma itself (no P_Delta)
     filtered_state = ("strain", "F")
+    total_form = True
 
-    def fields(self):
+    def own_fields(self):
         return [("strain", self.dim * self.dim, REAL)]
 
     def update(self, particles, L, dt):
         """F, strain and stress from the velocity gradient L (None: stress from the strain)."""
-        with particles.access("F", "strain", "stress") as (F, eps, s):
-            _update(eps if L is None else L, dt if L is not None else 0.0, self.lam, self.mu,
-                    F, eps, s)
+        with particles.access("F", "strain", "stress") as (F, eps, s), \
+                self.lame(particles) as lame, self.stress0(particles) as s0:
+            _update(eps if L is None else L, dt if L is not None else 0.0, lame, F, eps, s0, s)
 
     def strain_energy(self, particles) -> float:
-        with particles.access("vol0", "strain", "stress") as (v0, eps, s):
-            return _energy(v0, eps, s)
+        with particles.access("vol0", "strain", "stress") as (v0, eps, s), \
+                self.stress0(particles) as s0:
+            return _energy(v0, eps, s0, s)
 
     # ------------------------------------------------------------- implicit
     def trial(self, particles, H, state):
@@ -71,10 +84,12 @@ class LinearElastic(ElasticBase):
             ik.trial_kinematics(H, F, state["F"])
             if "strain" not in state or state["strain"].shape != eps.shape:
                 state["strain"] = np.empty_like(eps)
-            ik.linear_elastic_trial(H, eps, self.lam, self.mu, state["strain"], state["stress"])
+            with self.lame(particles) as lame, self.stress0(particles) as s0:
+                ik.linear_elastic_trial(H, eps, lame, s0, state["strain"], state["stress"])
 
     def tangent(self, particles, H, state, out):
-        ik.linear_elastic_tangent(H.shape[0], self.dim, self.lam, self.mu, out)
+        with self.lame(particles) as lame:
+            ik.linear_elastic_tangent(H.shape[0], self.dim, lame, out)
 
     def commit(self, particles, state):
         with particles.access("F", "stress", "strain") as (F, s, eps):

@@ -2,7 +2,8 @@
 
 P = mu (F - F^-T) + lambda ln J F^-T,   sigma = P F^T / J = [mu (B - I) + lambda ln J I] / J,
 W = mu/2 (tr C - d - 2 ln J) + lambda/2 (ln J)^2, with F_33 = 1 (plane strain) and
-F_22 = F_33 = 1 in 1D (uniaxial strain).
+F_22 = F_33 = 1 in 1D (uniaxial strain).  A prestressed scene adds its initial stress
+sigma_0 to sigma (an additive prestress; the implicit tangent leaves out its geometric part).
 """
 
 from __future__ import annotations
@@ -12,15 +13,19 @@ import math
 import numba as nb
 
 from petscmpm.materials import implicit_kernels as ik
-from petscmpm.materials.base import ElasticBase
+from petscmpm.materials.base import ElasticBase, row
 from petscmpm.transfer import update_deformation_gradient
 
 
 @nb.njit(cache=True)
-def _stress(F, lam, mu, stress):
+def _stress(F, lame, stress0, stress):
+    """Cauchy stress from F; ``lame`` rows [lambda, mu], ``stress0`` (n, dd) or empty."""
     n, dd = F.shape
     dim = 1 if dd == 1 else 2
+    pre = stress0.shape[0] == n and n > 0
     for p in range(n):
+        q = row(lame, p)
+        lam, mu = lame[q, 0], lame[q, 1]
         if dim == 1:
             J = F[p, 0]
             stress[p, 0] = (mu * (J * J - 1.0) + lam * math.log(J)) / J
@@ -35,14 +40,19 @@ def _stress(F, lam, mu, stress):
             stress[p, 1] = mu * b01 / J
             stress[p, 2] = mu * b01 / J
             stress[p, 3] = (mu * (b11 - 1.0) + lam * lnJ) / J
+        if pre:
+            for a in range(dd):
+                stress[p, a] += stress0[p, a]
 
 
 @nb.njit(cache=True)
-def _energy(vol0, F, lam, mu):
+def _energy(vol0, F, lame):
     n, dd = F.shape
     dim = 1 if dd == 1 else 2
     e = 0.0
     for p in range(n):
+        q = row(lame, p)
+        lam, mu = lame[q, 0], lame[q, 1]
         trc = 0.0
         for a in range(dd):
             trc += F[p, a] * F[p, a]
@@ -54,28 +64,31 @@ def _energy(vol0, F, lam, mu):
 
 class NeoHookean(ElasticBase):
     name = "neo_hookean"
+    total_form = True
 
     def update(self, particles, L, dt):
         """F <- (I + dt L) F (seed eq. 11), then the stress from F; L None: stress only."""
-        with particles.access("F", "stress") as (F, s):
+        with particles.access("F", "stress") as (F, s), self.lame(particles) as lame, \
+                self.stress0(particles) as s0:
             if L is not None:
                 update_deformation_gradient(L, dt, F)
-            _stress(F, self.lam, self.mu, s)
+            _stress(F, lame, s0, s)
 
     def strain_energy(self, particles) -> float:
-        with particles.access("vol0", "F") as (v0, F):
-            return _energy(v0, F, self.lam, self.mu)
+        with particles.access("vol0", "F") as (v0, F), self.lame(particles) as lame:
+            return _energy(v0, F, lame)
 
     # ------------------------------------------------------------- implicit
     def trial(self, particles, H, state):
         """Trial F and Cauchy stress for displacement-increment gradients H (not committed)."""
         with particles.access("F") as F:
             ik.trial_kinematics(H, F, state["F"])
-        _stress(state["F"], self.lam, self.mu, state["stress"])
+        with self.lame(particles) as lame, self.stress0(particles) as s0:
+            _stress(state["F"], lame, s0, state["stress"])
 
     def tangent(self, particles, H, state, out):
-        with particles.access("F") as F:
-            ik.neo_hookean_tangent(state["F"], F, self.lam, self.mu, out)
+        with particles.access("F") as F, self.lame(particles) as lame:
+            ik.neo_hookean_tangent(state["F"], F, lame, out)
 
     def commit(self, particles, state):
         with particles.access("F", "stress") as (F, s):

@@ -32,7 +32,7 @@ import numba as nb
 import numpy as np
 
 from petscmpm.errors import UserError
-from petscmpm.materials.base import ElasticBase
+from petscmpm.materials.base import ElasticBase, _constant, row
 from petscmpm.options import Option
 from petscmpm.particles import REAL
 from petscmpm.transfer import update_f_row
@@ -103,11 +103,15 @@ def _tresca_return(a, b, c, G, su_rate, xi, inv_st, xi95):
 
 
 @nb.njit(cache=True)
-def _update(L, dt, lam, mu, su_ref, beta, rate_ref, rate_modulus, inv_st, xi95,
+def _update(L, dt, lame, su, beta, rate_ref, rate_modulus, inv_st, xi95,
             F, stress, szz, xi, rate):
-    """F, stress (n, 4), out-of-plane stress szz, xi and the shear strain rate, in place."""
+    """F, stress (n, 4), out-of-plane stress szz, xi and the shear strain rate, in place;
+    ``lame`` rows [lambda, mu] and ``su`` rows s_u,ref: one, or one per particle."""
     Fn = np.empty(4)
     for p in range(stress.shape[0]):
+        q = row(lame, p)
+        lam, mu = lame[q, 0], lame[q, 1]
+        su_ref = su[row(su, p), 0]
         update_f_row(L, dt, F, p, 2, Fn)
         d00, d11 = L[p, 0], L[p, 3]
         d01 = 0.5 * (L[p, 1] + L[p, 2])
@@ -135,10 +139,15 @@ def _update(L, dt, lam, mu, su_ref, beta, rate_ref, rate_modulus, inv_st, xi95,
 
 
 @nb.njit(cache=True)
-def _energy(vol0, stress, szz, E, nu):
-    """Elastic energy sum_p V_p^0 ((1 + nu) sigma:sigma - nu (tr sigma)^2) / (2 E), 3D."""
+def _energy(vol0, stress, szz, lame):
+    """Elastic energy sum_p V_p^0 ((1 + nu) sigma:sigma - nu (tr sigma)^2) / (2 E), 3D, with
+    E = mu (3 lambda + 2 mu) / (lambda + mu), nu = lambda / (2 (lambda + mu))."""
     e = 0.0
     for p in range(stress.shape[0]):
+        q = row(lame, p)
+        lam, mu = lame[q, 0], lame[q, 1]
+        E = mu * (3.0 * lam + 2.0 * mu) / (lam + mu)
+        nu = lam / (2.0 * (lam + mu))
         sx, sxy, sy, sz = stress[p, 0], stress[p, 1], stress[p, 3], szz[p, 0]
         ss = sx * sx + sy * sy + sz * sz + 2.0 * sxy * sxy
         t = sx + sy + sz
@@ -149,6 +158,7 @@ def _energy(vol0, stress, szz, E, nu):
 class Tresca(ElasticBase):
     name = "tresca"
     filtered_state = ("F",)
+    profile_parameters = ("E", "nu", "density", "tresca_su")
 
     def __init__(self, reader, dim, given=None):
         super().__init__(reader, dim, given)
@@ -169,9 +179,26 @@ class Tresca(ElasticBase):
         self.sensitivity = get("mpm_tresca_sensitivity")
         self.xi95 = get("mpm_tresca_xi95") if self.sensitivity > 1.0 else 1.0
 
-    def fields(self):
-        return [("stress_zz", 1, REAL), ("plastic_shear_strain", 1, REAL),
-                ("shear_strain_rate", 1, REAL)]
+    def own_fields(self):
+        out = [("stress_zz", 1, REAL), ("plastic_shear_strain", 1, REAL),
+               ("shear_strain_rate", 1, REAL)]
+        if "tresca_su" in self.profiled:
+            out.append(("tresca_su", 1, REAL))
+        return out
+
+    def profile_range(self, param):
+        return (0.0, math.inf)  # tresca_su > 0
+
+    def set_own_profiles(self, rows, values):
+        if "tresca_su" in values:
+            with rows.access("tresca_su") as su:
+                su[:, 0] = values["tresca_su"]
+
+    def strength(self, rows):
+        """(m, 1) rows s_u,ref: one per particle if profiled, else one for all."""
+        if "tresca_su" in self.profiled:
+            return rows.access("tresca_su")
+        return _constant(np.array([[self.su_ref]]))
 
     def initialize(self, particles):
         """Start unstressed (the case sets a geostatic state if it has one)."""
@@ -180,13 +207,15 @@ class Tresca(ElasticBase):
         if L is None:
             return
         with particles.access("F", "stress", "stress_zz", "plastic_shear_strain",
-                              "shear_strain_rate") as (F, s, szz, xi, rate):
-            _update(L, dt, self.lam, self.mu, self.su_ref, self.beta, self.rate_ref,
-                    self.rate_modulus, 1.0 / self.sensitivity, self.xi95, F, s, szz, xi, rate)
+                              "shear_strain_rate") as (F, s, szz, xi, rate), \
+                self.lame(particles) as lame, self.strength(particles) as su:
+            _update(L, dt, lame, su, self.beta, self.rate_ref, self.rate_modulus,
+                    1.0 / self.sensitivity, self.xi95, F, s, szz, xi, rate)
 
     def strain_energy(self, particles) -> float:
-        with particles.access("vol0", "stress", "stress_zz") as (v0, s, szz):
-            return _energy(v0, s, szz, self.E, self.nu)
+        with particles.access("vol0", "stress", "stress_zz") as (v0, s, szz), \
+                self.lame(particles) as lame:
+            return _energy(v0, s, szz, lame)
 
     # ------------------------------------------------------------- implicit
     small_strain = True  # the implicit internal force uses sigma itself (no P_Delta)
@@ -208,9 +237,9 @@ class Tresca(ElasticBase):
             from petscmpm.materials import implicit_kernels as ik
 
             ik.trial_kinematics(H, F, state["F"])
-            _trial_implicit(H, self.lam, self.mu, self.su_ref, 1.0 / self.sensitivity,
-                            self.xi95, s, szz, xi, state["stress"], state["szz"],
-                            state["xi"], state["tangent"])
+            with self.lame(particles) as lame, self.strength(particles) as su:
+                _trial_implicit(H, lame, su, 1.0 / self.sensitivity, self.xi95, s, szz, xi,
+                                state["stress"], state["szz"], state["xi"], state["tangent"])
 
     def tangent(self, particles, H, state, out):
         out[:] = state["tangent"]
@@ -233,13 +262,16 @@ class Tresca(ElasticBase):
 
 # ------------------------------------------------------------------------- implicit
 @nb.njit(cache=True)
-def _trial_implicit(H, lam, mu, su_ref, inv_st, xi95, stress_n, szz_n, xi_n,
+def _trial_implicit(H, lame, su, inv_st, xi95, stress_n, szz_n, xi_n,
                     stress, szz, xi, tangent):
     """Small-strain trial for the implicit stepper: sigma = sigma^n + C:sym(H), the in-plane
     Tresca return of ``_update`` (no spin, no rate effect), and the consistent tangent
     d sigma / d H (n, 16) of the return: with n = s_tr / tau_tr, f = tau / tau_tr and
     k = s_u' / (s_u' + G) (0 for perfect plasticity), ds = [f I + (k - f) n n^T] ds_tr."""
     for p in range(H.shape[0]):
+        q = row(lame, p)
+        lam, mu = lame[q, 0], lame[q, 1]
+        su_ref = su[row(su, p), 0]
         d00, d11 = H[p, 0], H[p, 3]
         d01 = 0.5 * (H[p, 1] + H[p, 2])
         tr = d00 + d11

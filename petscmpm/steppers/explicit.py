@@ -63,11 +63,12 @@ OPTIONS = (
 
 # ---------------------------------------------------------------- grid kernels
 @nb.njit(cache=True)
-def grid_update_euler(g, o_fext, mask, resid, dt, mtol, zeta, out):
+def grid_update_euler(g, o_fext, mask, vbc, resid, dt, mtol, zeta, out):
     """Symplectic Euler on the grid (seed eq. 9-10): a = R/m, v^{n+1} = v^n + dt a.
 
-    ``out`` (nodes, 3 dim) = [v^{n+1}, a, v^n], all with the BC mask applied.  Returns the
-    work of the external forces over the step, dt f_ext . (v^n + v^{n+1}) / 2.
+    ``out`` (nodes, 3 dim) = [v^{n+1}, a, v^n], all with the BC mask applied (constrained
+    components take the prescribed velocity ``vbc``, zero where fixed).  Returns the work
+    of the external forces over the step, dt f_ext . (v^n + v^{n+1}) / 2.
     """
     dim = resid.shape[1]
     work = 0.0
@@ -75,7 +76,7 @@ def grid_update_euler(g, o_fext, mask, resid, dt, mtol, zeta, out):
         m = g[i, 0]
         if m > mtol:
             for a in range(dim):
-                vo = g[i, 1 + a] / m * mask[i, a]
+                vo = g[i, 1 + a] / m * mask[i, a] + vbc[i, a]
                 acc = (resid[i, a] / m - zeta * vo) * mask[i, a]
                 vn = vo + dt * acc
                 out[i, a] = vn
@@ -89,7 +90,8 @@ def grid_update_euler(g, o_fext, mask, resid, dt, mtol, zeta, out):
 
 
 @nb.njit(cache=True)
-def grid_update_genalpha(g, o_fext, mask, resid, dt, mtol, zeta, alpha_m, beta, gamma, out):
+def grid_update_genalpha(g, o_fext, mask, vbc, resid, dt, mtol, zeta, alpha_m, beta, gamma,
+                         out):
     """Nodal generalized-alpha update (seed eq. 91-93).
 
     g holds [m, m v_p, m a_p, f_int, f_ext]; a^{n+1-alpha_m} = R/m, a^{n+1} =
@@ -105,7 +107,7 @@ def grid_update_genalpha(g, o_fext, mask, resid, dt, mtol, zeta, alpha_m, beta, 
         m = g[i, 0]
         if m > mtol:
             for a in range(dim):
-                vo = g[i, 1 + a] / m * mask[i, a]
+                vo = g[i, 1 + a] / m * mask[i, a] + vbc[i, a]
                 ao = g[i, 1 + dim + a] / m * mask[i, a]
                 amid = (resid[i, a] / m - zeta * vo) * mask[i, a]
                 an = (amid - alpha_m * ao) / (1.0 - alpha_m)
@@ -123,13 +125,14 @@ def grid_update_genalpha(g, o_fext, mask, resid, dt, mtol, zeta, alpha_m, beta, 
 
 
 @nb.njit(cache=True)
-def grid_velocity(g, mask, mtol, out):
-    """v_i = (m v)_i / m_i with the BC mask, zero on empty nodes (MUSL, USF, XPIC)."""
+def grid_velocity(g, mask, vbc, mtol, out):
+    """v_i = (m v)_i / m_i with the BC mask and prescribed velocities, zero on empty nodes
+    (MUSL, USF, XPIC)."""
     dim = out.shape[1]
     for i in range(g.shape[0]):
         m = g[i, 0]
         for a in range(dim):
-            out[i, a] = g[i, 1 + a] / m * mask[i, a] if m > mtol else 0.0
+            out[i, a] = g[i, 1 + a] / m * mask[i, a] + vbc[i, a] if m > mtol else 0.0
 
 
 @nb.njit(cache=True)
@@ -251,7 +254,9 @@ class ExplicitStepper:
             self.imls = IMLSProjection(reader, grid)
         nown = int(np.prod(grid.owned_shape))
         self.mask = grid.bc_mask.reshape(nown, dim)
+        self.vbc = grid.bc_velocity.reshape(nown, dim)
         self.no_mask = np.ones_like(self.mask)  # for projected scalars (anti-locking)
+        self.no_vbc = np.zeros_like(self.mask)
         self.resid = np.zeros((nown, dim))
         self.ncol = 5 if self.genalpha else 3
         self.strain_col = 4 * dim if self.genalpha else 0  # grid rate the USL strain uses
@@ -350,8 +355,8 @@ class ExplicitStepper:
     def _ghost_velocity(self, g, sim, masked=True):
         """Grid velocity (m v)/m of P2G array g, masked (unless ``masked`` is False: a
         projected scalar), ghosted: local (nodes, dim) array."""
-        mask = self.mask if masked else self.no_mask
-        grid_velocity(g, mask, sim.mass_tol, self.vel_glob.getArray().reshape(-1, sim.dim))
+        mask, vbc = (self.mask, self.vbc) if masked else (self.no_mask, self.no_vbc)
+        grid_velocity(g, mask, vbc, sim.mass_tol, self.vel_glob.getArray().reshape(-1, sim.dim))
         self.dm_vel.globalToLocal(self.vel_glob, self.vel_loc)
         return self.vel_loc.getArray(readonly=True).reshape(-1, sim.dim)
 
@@ -435,7 +440,7 @@ class ExplicitStepper:
         self.started = True
 
     def grid_update(self, sim, g, dt, out):
-        return grid_update_euler(g, sim.assembly.o_fext, self.mask, self.resid, dt,
+        return grid_update_euler(g, sim.assembly.o_fext, self.mask, self.vbc, self.resid, dt,
                                  sim.mass_tol, self.damping, out)
 
     def particle_update(self, sim, cache, loc, dt):
@@ -477,6 +482,22 @@ class ExplicitStepper:
                              self.vel_loc.getArray(readonly=True).reshape(-1, dim), 0, vstar)
         with parts.access("x", "v") as (x, v):
             xpic_particle_update(cache.idx, cache.w, loc, vstar, dt, x, v)
+
+    # ----------------------------------------------------------- checkpoint
+    def checkpoint_state(self):
+        """What the next step depends on beyond the particle fields (checkpoints)."""
+        return {"stepper": self.name, "vmax": self.vmax, "external_work": self.external_work,
+                "started": int(self.started)}
+
+    def restore_checkpoint_state(self, states, rank, same_layout):
+        """The state of the same stepper (restart), or only the external work (a stage
+        that changes the stepper starts it afresh)."""
+        from petscmpm.io.checkpoint import rank_share
+
+        self.external_work = rank_share(states, "external_work", rank, same_layout)
+        if states[0].get("stepper") == self.name:
+            self.vmax = float(states[0]["vmax"])
+            self.started = bool(states[0]["started"])
 
     # --------------------------------------------------------------- checks
     def _check(self, sim, dt, step, time, bad, vmax, imax, bad_stress):
@@ -560,7 +581,7 @@ class GenAlphaStepper(ExplicitStepper):
 
     def grid_update(self, sim, g, dt, out):
         p = self.params
-        return grid_update_genalpha(g, sim.assembly.o_fext, self.mask, self.resid, dt,
+        return grid_update_genalpha(g, sim.assembly.o_fext, self.mask, self.vbc, self.resid, dt,
                                     sim.mass_tol, self.damping, p.alpha_m, p.beta, p.gamma, out)
 
     def particle_update(self, sim, cache, loc, dt):

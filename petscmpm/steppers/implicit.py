@@ -93,9 +93,9 @@ def csr_from_triplets(rows, cols, vals, nrows):
 
 
 @nb.njit(cache=True)
-def assemble_residual(g, o_fint, dim, mass, free, du, x, a_coef, a_off, out):
-    """out = -(f_ext + f_int - m a) on free dofs, the unknown itself elsewhere (identity
-    rows); a = a_coef Δu + a_off, with Δu the masked unknown."""
+def assemble_residual(g, o_fint, dim, mass, free, du, x, du_bc, a_coef, a_off, out):
+    """out = -(f_ext + f_int - m a) on free dofs, the unknown minus its prescribed value
+    elsewhere (identity rows); a = a_coef Δu + a_off, with Δu the masked unknown."""
     for i in range(g.shape[0]):
         for c in range(dim):
             if free[i, c] > 0.0:
@@ -104,7 +104,7 @@ def assemble_residual(g, o_fint, dim, mass, free, du, x, a_coef, a_off, out):
                     r -= mass[i] * (a_coef * du[i, c] + a_off[i, c])
                 out[i, c] = -r
             else:
-                out[i, c] = x[i, c]
+                out[i, c] = x[i, c] - du_bc[i, c]
 
 
 class ImplicitStepper:
@@ -164,6 +164,7 @@ class ImplicitStepper:
         self.snes.setFromOptions()
         nown = int(np.prod(grid.owned_shape))
         self.bc = grid.bc_mask.reshape(nown, dim)
+        self.vbc = grid.bc_velocity.reshape(nown, dim)
         self.state = {}
         self.external_work = 0.0
         self.vmax = 0.0
@@ -200,12 +201,25 @@ class ImplicitStepper:
             return remaining
         return remaining / int(np.ceil(remaining / dt - 1e-9))
 
+    # ----------------------------------------------------------- checkpoint
+    def checkpoint_state(self):
+        return {"stepper": self.name, "external_work": self.external_work,
+                "newton_total": self.newton_total, "krylov_total": self.krylov_total}
+
+    def restore_checkpoint_state(self, states, rank, same_layout):
+        from petscmpm.io.checkpoint import rank_share
+
+        self.external_work = rank_share(states, "external_work", rank, same_layout)
+        if states[0].get("stepper") == self.name:
+            self.newton_total = int(states[0]["newton_total"])
+            self.krylov_total = int(states[0]["krylov_total"])
+
     # --------------------------------------------------------------- kernels
     def _gradients(self, X):
         """Δu (owned, masked) -> ghosted local -> H_p at every particle."""
         sim = self.sim
         xa = X.getArray(readonly=True).reshape(-1, self.dim)
-        self._du_owned = xa * self.free
+        self._du_owned = xa * self.free + self.du_bc
         work = self._work
         work.getArray().reshape(-1, self.dim)[:] = self.force_scale * self._du_owned
         self.da.globalToLocal(work, self.du_loc)
@@ -239,7 +253,7 @@ class ImplicitStepper:
         out = Fv.getArray().reshape(-1, self.dim)
         assemble_residual(g, sim.assembly.o_fint, self.dim, self.mass, self.free,
                           self._du_owned, X.getArray(readonly=True).reshape(-1, self.dim),
-                          self.a_coef, self.a_off, out)
+                          self.du_bc, self.a_coef, self.a_off, out)
 
     def _jacobian(self, snes, X, J, P):
         if P.getType() == PETSc.Mat.Type.MFFD:  # -snes_mf: nothing to assemble
@@ -294,6 +308,8 @@ class ImplicitStepper:
         self.mass = g[:, 0].copy()
         active = (self.mass > sim.mass_tol)[:, None]
         self.free = (self.bc * active).astype(float)
+        # prescribed displacement increments of region BCs (velocity x dt), active nodes only
+        self.du_bc = self.vbc * dt * (1.0 - self.bc) * active
         with np.errstate(divide="ignore", invalid="ignore"):
             self.v_n = np.where(active, g[:, 1:1 + dim] / self.mass[:, None], 0.0) * self.free
             self.a_n = (np.where(active, g[:, 1 + dim:1 + 2 * dim] / self.mass[:, None], 0.0)
@@ -338,7 +354,7 @@ class ImplicitStepper:
             sim.case.body_force(sim, t_new - self.alpha_f * sub)
             with sim.timers("Shape"):
                 self._prepare(sim, sub)
-            self.x.zeroEntries()
+            self.x.getArray()[:] = self.du_bc.reshape(-1)
             with sim.timers("Grid update"):
                 self.snes.solve(None, self.x)
             reason = self.snes.getConvergedReason()

@@ -1,0 +1,131 @@
+"""The generic case ``-mpm_case scene``: bodies, materials and loads described by options.
+
+    -scene_domain x0,y0,x1,y1            the grid box (x0,x1 in 1D)
+    -scene_bodies soil,footing           bodies in order; a later one overwrites an earlier
+    -body_soil_geometry polygon:...      where they overlap, unless it is an overlay
+    -body_soil_material tresca           and its parameters: -body_soil_E, -body_soil_tresca_su
+    -body_soil_profile_tresca_su z1,v1,z2,v2,...   a parameter piecewise linear in elevation
+
+Seeding (``petscmpm.bodies``), the initial K0 stress (``petscmpm.initial_stress``),
+boundary conditions on regions (``petscmpm.regions``) and the excavation
+(``petscmpm.excavation``) each live in their own module; this one reads the scene's
+options and hands the pieces to the simulation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from petscmpm import bodies as bodies_mod
+from petscmpm.case import Case
+from petscmpm.errors import UserError
+from petscmpm.options import Option
+from petscmpm.particles import INT, REAL
+
+OPTIONS = (
+    Option("scene_domain", "reals", (), "scene: grid box x0,x1 (1D) or x0,y0,x1,y1 (2D) [m]"),
+    Option("scene_bodies", "string", "", "scene: comma-separated body names in order "
+           "(names [a-z][a-z0-9]*); body NAME's options are -body_NAME_*"),
+    Option("scene_initial_stress", "choice", "none", "scene: initial stress; k0 gives "
+           "sigma_v from the weight of the material above each particle and sigma_h = "
+           "sigma_zz = K0 sigma_v (-body_NAME_k0)", choices=("none", "k0")),
+    Option("scene_excavation", "string", "", "scene: region (geometry syntax) whose particles "
+           "are removed at -scene_excavation_time"),
+    Option("scene_excavation_time", "real", -1.0, "scene: time of the excavation [s] "
+           "(default: the start of the stage whose options set it)"),
+)
+
+
+class Scene(Case):
+    name = "scene"
+    prefix = "scene_"
+    dims = (1, 2)
+
+    def __init__(self, reader, dim):
+        super().__init__(reader, dim)
+        reader.add_prefix("body_")
+        reader.declare(*OPTIONS)
+        dom = reader.get("scene_domain")
+        if len(dom) != 2 * dim:
+            raise UserError(f"option -scene_domain: value {','.join(f'{v:g}' for v in dom)!r} "
+                            f"is not allowed; give {2 * dim} numbers "
+                            + ("x0,x1" if dim == 1 else "x0,y0,x1,y1")
+                            + ("" if dom else " (the option is required with -mpm_case scene)"))
+        self.lo, self.hi = np.array(dom[:dim]), np.array(dom[dim:])
+        if np.any(self.hi <= self.lo):
+            raise UserError(f"option -scene_domain: value {','.join(f'{v:g}' for v in dom)!r} "
+                            "is not allowed; the upper corner must lie above the lower one")
+        names = reader.get("scene_bodies") if reader.is_set("scene_bodies") else ""
+        self.bodies = bodies_mod.read_bodies(reader, dim, names, self.lo, self.hi)
+        for b in self.bodies:  # total-form models carry an initial stress (K0, stages)
+            b.material.prestress = True
+        self.initial_stress = reader.get("scene_initial_stress")
+        from petscmpm import regions
+
+        self.region_bcs = regions.read_region_bcs(reader, dim)
+        from petscmpm.excavation import Excavation
+
+        self.excavation = Excavation.read(reader, dim, self.lo, self.hi)
+
+    # ------------------------------------------------------------ Case API
+    def domain(self):
+        return tuple(self.lo), tuple(self.hi)
+
+    def material_set(self):
+        from petscmpm.materials.per_body import MaterialSet
+
+        return MaterialSet([b.name for b in self.bodies], [b.material for b in self.bodies])
+
+    def fields(self):
+        out = [("body", 1, INT), ("X0", self.dim, REAL)]
+        for b in self.bodies:
+            out += [f for f in b.fields() if f not in out]
+        return out
+
+    def seed(self, sim):
+        """Seed every body (lattice or mesh elements), grouped by body; returns the domain
+        half vectors of this rank's particles for the shape."""
+        return bodies_mod.seed(sim, self.bodies)
+
+    def initialize(self, sim):
+        bodies_mod.apply_profiles(sim, self.bodies)
+        bodies_mod.apply_velocities(sim, self.bodies)
+
+    def after_setup(self, sim):
+        """Once the materials hold their initial state: K0 stress, region BCs, an
+        excavation due at the start (a continued run has its state already)."""
+        if self.initial_stress == "k0" and not sim.restarted:
+            from petscmpm.initial_stress import k0_stress
+
+            k0_stress(sim, self.bodies)
+        from petscmpm import regions
+
+        regions.apply(sim, self.region_bcs)
+        self.excavation.maybe_apply(sim, sim.time)
+
+    def adopt(self, sim, missing):
+        """Profiles held in fields the restored state lacked are applied again."""
+        bodies_mod.apply_profiles(sim, self.bodies, only_missing=set(missing))
+
+    def before_step(self, sim, time):
+        self.excavation.maybe_apply(sim, time)
+
+    def summary(self, sim):
+        out = {"bodies": bodies_mod.body_summary(sim, self.bodies)}
+        if self.excavation.region is not None:
+            out["excavation"] = self.excavation.summary()
+        return out
+
+    def state(self):
+        """What a checkpoint must keep of the scene: whether its excavation happened."""
+        e = self.excavation
+        return {"excavation_spec": e.spec, "excavation_done": int(e.done),
+                "excavation_particles": e.removed, "excavation_mass": e.mass}
+
+    def restore_state(self, state):
+        """A continued run (restart or next stage) does not excavate the same region twice."""
+        e = self.excavation
+        if e.region is not None and state.get("excavation_spec") == e.spec:
+            e.done = bool(state.get("excavation_done", 0))
+            e.removed = int(state.get("excavation_particles", 0))
+            e.mass = float(state.get("excavation_mass", 0.0))

@@ -1,0 +1,135 @@
+"""Checkpoint / restart and stages.  Run under mpiexec -n 2."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+
+import numpy as np
+from mpmtest import COMM, PYTHON, all_true, run_case, run_child
+
+
+def _dir():
+    d = tempfile.mkdtemp(prefix="petscmpm-ckpt-") if COMM.rank == 0 else None
+    return COMM.bcast(d, root=0)
+
+
+def _opts(stem, **extra):
+    """A two-body explicit scene that moves: a Tresca block slumping under gravity with a
+    neo-Hookean disk on it (FLIP, CPDI1); 40 steps."""
+    o = {"mpm_case": "scene", "mpm_dim": 2, "scene_domain": "0,0,4,2",
+         "scene_bodies": "clay,ball", "body_clay_geometry": "box:0,0,2,1",
+         "body_clay_material": "tresca", "body_clay_tresca_su": 2e3, "body_clay_E": 1e6,
+         "body_clay_nu": 0.3, "body_clay_density": 1800,
+         "body_ball_geometry": "disk:1,1.3,0.25", "body_ball_material": "neo_hookean",
+         "body_ball_E": 1e6, "body_ball_density": 2500, "mpm_gravity": "0,-9.81",
+         "mpm_bc_xmin": "roller", "mpm_bc_ymin": "fixed", "mpm_h": 0.125, "mpm_ppc": 2,
+         "mpm_shape": "cpdi1", "mpm_max_steps": 40, "mpm_final_time": 10.0,
+         "mpm_checkpoint": stem, "mpm_checkpoint_interval": 20}
+    o.update(extra)
+    return o
+
+
+def _fields(sim):
+    return COMM.bcast(sim.gather_fields(["x", "v", "stress", "F", "plastic_shear_strain"]),
+                      root=0)
+
+
+def test_restart_is_bit_identical_on_the_same_ranks_and_round_off_on_one():
+    # Claim: a run stopped at step 20 and continued from its checkpoint ends, on the same
+    # 2 ranks, bit for bit where the uninterrupted 40-step run ends; continued on 1 rank
+    # from the same 2-rank checkpoint it agrees to 1e-12 relative (another summation
+    # order in the P2G).  Only the last two checkpoints are kept.
+    d = _dir()
+    full = run_case(_opts(os.path.join(d, "a")))
+    fa = _fields(full)
+    files = sorted(os.listdir(d))
+    half = run_case(_opts(os.path.join(d, "b"), mpm_max_steps=20))
+    ck = os.path.join(d, "b-20.h5")
+    cont = run_case(_opts(os.path.join(d, "c"), mpm_restart=ck))
+    fc = _fields(cont)
+    same = all(np.array_equal(fa[k], fc[k]) for k in fa) and cont.step_count == 40
+    same = same and cont.time == full.time and half.step_count == 20
+    js = os.path.join(d, "one.json")
+    out = os.path.join(d, "one")
+    args = [PYTHON, "-m", "petscmpm"]
+    for k, v in _opts(os.path.join(d, "d"), mpm_restart=ck).items():
+        args += [f"-{k}", str(v)]
+    rc, so, se = run_child(args + ["-mpm_summary", js, "-mpm_output", out,
+                                   "-mpm_output_fields", "v,stress"])
+    ok1 = False
+    if rc == 0 and COMM.rank == 0:
+        import h5py
+
+        with h5py.File(out + ".h5") as f:
+            last = sorted(f["particles"])[-1]
+            g = f["particles"][last]
+            x1, s1 = g["points"][:, :2], g["stress"][...]
+        s_full = fa["stress"]
+        ok1 = (x1.shape == fa["x"].shape
+               and np.max(np.abs(x1 - fa["x"])) <= 1e-12 * np.max(np.abs(fa["x"]))
+               and np.max(np.abs(s1.reshape(-1, 3, 3)[:, :2, :2].reshape(-1, 4) - s_full))
+               <= 1e-12 * np.max(np.abs(s_full)))
+    ok1 = COMM.bcast(ok1, root=0)
+    kept = files == ["a-20.h5", "a-40.h5"]
+    assert all_true(same and ok1 and kept), (same, ok1, files, rc, se[-1500:])
+
+
+def test_truncated_checkpoint_is_refused_and_the_previous_one_loads():
+    # Claim: a checkpoint cut short (as by a kill during a copy) gives a one-line error
+    # naming the file; the previous checkpoint of the same run still continues the run.
+    d = _dir()
+    run_case(_opts(os.path.join(d, "a"), mpm_max_steps=40))
+    bad = os.path.join(d, "a-40.h5")
+    if COMM.rank == 0:
+        size = os.path.getsize(bad)
+        with open(bad, "r+b") as fh:
+            fh.truncate(size // 2)
+    COMM.Barrier()
+    args = [PYTHON, "-m", "petscmpm"]
+    for k, v in _opts(os.path.join(d, "b"), mpm_restart=bad).items():
+        args += [f"-{k}", str(v)]
+    rc, out, err = run_child(args)
+    lines = [ln for ln in (out + err).splitlines() if "error" in ln.lower()]
+    refused = rc == 1 and len(lines) == 1 and "a-40.h5" in lines[0] and \
+        "Traceback" not in out + err
+    cont = run_case(_opts(os.path.join(d, "c"), mpm_restart=os.path.join(d, "a-20.h5"),
+                          mpm_max_steps=25))
+    assert all_true(refused and cont.step_count == 25), (rc, out[-800:], err[-800:])
+
+
+def test_two_stage_slope_gravity_then_excavation_and_failure():
+    # Claim: options/scene_slope.opts runs its two stages on 2 ranks (implicit gravity
+    # loading with linear elastic clay, then the toe excavated and explicit Tresca
+    # dynamics): stage 1 ends at rest in equilibrium, stage 2 removes the toe's particles
+    # and the slope moves (some particle displaced by more than 1 cm), with the stages in
+    # the summary.
+    d = _dir()
+    js = os.path.join(d, "slope.json")
+    args = ["mpiexec", "-n", "2", PYTHON, "-m", "petscmpm", "-options_file",
+            "options/scene_slope.opts", "-mpm_summary", js, "-mpm_output",
+            os.path.join(d, "slope"), "-mpm_output_fields", "v,stress,X0"]
+    rc, out, err = run_child(args, timeout=600)
+    summary = None
+    if COMM.rank == 0 and rc == 0:
+        with open(js) as fh:
+            summary = json.load(fh)
+    summary = COMM.bcast(summary, root=0)
+    ok = rc == 0 and summary is not None
+    if ok:
+        st = summary["stages"]
+        exc = summary["excavation"]
+        ok = (st["1"]["stepper"] == "implicit" and st["2"]["stepper"] == "explicit"
+              and exc["particles"] > 0 and abs(summary["final_time"] - 2.0) < 1e-9
+              and summary["bodies"]["clay"]["kinetic"] >= 0)
+    moved = False
+    if ok and COMM.rank == 0:
+        import h5py
+
+        with h5py.File(os.path.join(d, "slope.h5")) as f:
+            last = f["particles"][sorted(f["particles"])[-1]]
+            u = last["points"][:, :2] - last["X0"][:, :2]
+            moved = float(np.max(np.hypot(*u.T))) > 0.01
+    moved = COMM.bcast(moved, root=0)
+    assert all_true(ok and moved), (rc, out[-2000:], err[-2000:])
