@@ -71,7 +71,11 @@ def main(argv=None):
                     help="instead: cost of every time-integration variant relative to USL FLIP")
     ap.add_argument("--filter", action="store_true",
                     help="instead: null-space filter overhead in 1D (wave_1d) and 2D (block)")
+    ap.add_argument("--scenes", action="store_true",
+                    help="instead: a two-body scene against the same scene as one body")
     a = ap.parse_args(argv)
+    if a.scenes:
+        return scenes(a)
     if a.schemes:
         return schemes(a)
     if a.filter:
@@ -151,6 +155,33 @@ def filter_overhead(a):
             print(f"| {dim} | {shape} | {s['particles']:.3g} | {ms:.1f} | {fms:.1f} | "
                   f"{100 * share[0] / (1 + share[0]):.0f} % | {100 * share[0]:.0f} % | "
                   f"{100 * share[1]:.0f} % |", flush=True)
+
+
+def scenes(a):
+    """Set-up (seeding, K0) and step cost of options/bench_scene.opts (two bodies, two
+    materials) against options/bench_scene_one.opts (the same block as one body); the pair
+    alternates three times and the fastest step of each is kept (the machine is shared)."""
+    npart = float(a.particles.split(",")[0])
+    ranks = int(a.ranks.split(",")[0])
+    shape = a.shapes.split(",")[0]
+    rows = {}
+    for _ in range(3):
+        for name, opts in (("one body", "options/bench_scene_one.opts"),
+                           ("two bodies", "options/bench_scene.opts")):
+            s = run(block_h(npart), shape, ranks, a.steps, opts=opts)
+            per = 1e3 / max(1, s["steps"] - 1)
+            ms = per * s["loop_time_s"]
+            best = rows.get(name)
+            if best is None or ms < best[1]:
+                rows[name] = (s["particles"], ms, per * s["phase_time_s"]["Material"],
+                              per * s["phase_time_s"]["Migration"], s["setup_time_s"])
+    print(f"| scene ({shape}, {ranks} ranks, {a.steps} steps) | particles | set-up [s] | "
+          "step [ms] | material [ms] | migration [ms] | step / one body |")
+    print("|---|---|---|---|---|---|---|")
+    base = rows["one body"][1]
+    for name, (n, ms, mat, mig, setup) in rows.items():
+        print(f"| {name} | {n:.3g} | {setup:.2f} | {ms:.1f} | {mat:.1f} | {mig:.1f} | "
+              f"{ms / base:.3f} |", flush=True)
 
 
 def schemes(a):

@@ -8,6 +8,8 @@
 
     python -m petscmpm.gallery cut --ranks 2 --out docs/img
 
+    python -m petscmpm.gallery slope --ranks 2 --out docs/img
+
 time-integration: impact bar stress profiles at t = 0.75 L/c and energy histories, and
 colliding-disk energy histories, for FLIP, PIC, XPIC(2), APIC and generalized-alpha (both
 strain variants); prints the numbers quoted in docs/time-integration.md.
@@ -21,6 +23,9 @@ docs/cases.md.
 cut: the vertical cut in Tresca clay (options/vertical_cut.opts) at t = 3 s for stability
 numbers N = rho g H / s_u of 3, 4.5 and 6, coloured by the accumulated plastic shear
 strain; prints the displacements quoted in docs/cases.md.
+slope: the two-stage slope of options/scene_slope.opts (bodies, the stress after the
+implicit gravity loading, the run-out after the toe excavation) and the K0 stress of the
+same slope against gravity loading; prints the numbers quoted in docs/scenes.md.
 """
 
 from __future__ import annotations
@@ -272,14 +277,108 @@ def cut(a):
     fig.savefig(os.path.join(a.out, "vertical_cut.png"), dpi=100)
 
 
+def _outputs(h5name):
+    """Every particle output of a file: list of (time, dict of arrays), in step order."""
+    import h5py
+
+    out = []
+    with h5py.File(h5name, "r") as f:
+        for key in sorted(f["particles"]):
+            g = f["particles"][key]
+            out.append((float(g.attrs["time"]), {k: g[k][...] for k in g}))
+    return out
+
+
+def slope(a):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    os.makedirs(a.out, exist_ok=True)
+    fields = "v,stress,X0,body"
+    with tempfile.TemporaryDirectory() as tmp:
+        runs = {}
+        for tag, extra in (("staged", []), ("k0", ["-mpm_stages", "scene_slope_k0.opts"])):
+            stem = os.path.join(tmp, tag)
+            cmd = ["mpiexec", "-n", str(a.ranks), sys.executable, "-m", "petscmpm",
+                   "-options_file", "options/scene_slope.opts", *extra, "-mpm_monitor", "0",
+                   "-mpm_summary", stem + ".json", "-mpm_output", stem,
+                   "-mpm_output_fields", fields, "-mpm_output_interval", "100"]
+            subprocess.run(cmd, check=True, capture_output=True)
+            with open(stem + ".json") as fh:
+                runs[tag] = (json.load(fh), _outputs(stem + ".h5"))
+    summary, staged = runs["staged"]
+    _, k0 = runs["k0"]
+    rho_g_h = 1800 * 9.81 * 5.0
+    # the start of stage 2 (t = 1 s): the gravity-loaded state, its toe excavated
+    t_grav, grav = next((t, g) for t, g in staged if t >= 1.0 - 1e-9)
+    _, k0_raw = k0[0]
+    _, k0_eq = k0[-1]
+
+    def s(g, c):
+        return g["stress"].reshape(-1, 9)[:, c]
+
+    order = np.argsort(grav["id"])
+    by_id = {k: v[order] for k, v in grav.items()}
+    def matched(g):  # the rows of g with the ids of by_id (the toe is gone from by_id)
+        o = np.argsort(g["id"])
+        pos = np.searchsorted(g["id"][o], by_id["id"])
+        return {k: v[o][pos] for k, v in g.items()}
+
+    raw, eq = matched(k0_raw), matched(k0_eq)
+    clay = by_id["body"] == 1
+    for name, g in (("K0 (raw)", raw), ("K0 then equilibrium", eq)):
+        dyy = np.abs(s(g, 4) - s(by_id, 4))[clay].mean() / rho_g_h
+        dxx = np.abs(s(g, 0) - s(by_id, 0))[clay].mean() / rho_g_h
+        print(f"slope: {name} against gravity loading in the clay: mean |d sigma_yy| = "
+              f"{dyy:.4f} rho g H, mean |d sigma_xx| = {dxx:.4f} rho g H")
+    t_end, last = staged[-1]
+    u = np.hypot(*(last["points"][:, :2] - last["X0"][:, :2]).T)
+    print(f"slope: stage 2 removed {summary['excavation']['particles']} particles; at t = "
+          f"{t_end:g} s the largest displacement is {u.max():.3f} m; stages "
+          + ", ".join(f"{k}: {v['steps']} steps {v['wall_s']:.1f} s"
+                      for k, v in summary["stages"].items()))
+    fig, ax = plt.subplots(2, 2, figsize=(10, 5.6), layout="constrained")
+    x0 = staged[0][1]["points"]
+    ax[0, 0].scatter(x0[:, 0], x0[:, 1], c=staged[0][1]["body"], s=4, cmap="Set2",
+                     vmin=0, vmax=7)
+    exc = np.array([(8, 1), (12, 1), (12, 2), (8, 2), (8, 1)])
+    ax[0, 0].plot(exc[:, 0], exc[:, 1], "k--", lw=1)
+    ax[0, 0].set_title("t = 0: base and clay bodies; dashed: the toe (stage 2)", fontsize=8)
+    xg = by_id["points"]
+    sc = ax[0, 1].scatter(xg[:, 0], xg[:, 1], c=s(by_id, 4) / 1e3, s=4, cmap="viridis")
+    fig.colorbar(sc, ax=ax[0, 1], label="sigma_yy [kPa]")
+    ax[0, 1].set_title(f"after stage 1 (implicit gravity loading) and the excavation, "
+                       f"t = {t_grav:g} s", fontsize=8)
+    sc = ax[1, 0].scatter(xg[clay, 0], xg[clay, 1],
+                          c=(s(raw, 0) - s(by_id, 0))[clay] / 1e3, s=4, cmap="coolwarm",
+                          vmin=-15, vmax=15)
+    fig.colorbar(sc, ax=ax[1, 0], label="sigma_xx: K0 - gravity loading [kPa]")
+    ax[1, 0].set_title("K0 against gravity loading: horizontal stress", fontsize=8)
+    sc = ax[1, 1].scatter(last["points"][:, 0], last["points"][:, 1], c=u, s=4,
+                          cmap="magma_r", vmin=0)
+    fig.colorbar(sc, ax=ax[1, 1], label="displacement [m]")
+    ax[1, 1].set_title(f"stage 2 (toe excavated, Tresca, explicit), t = {t_end:g} s",
+                       fontsize=8)
+    for axi in ax.ravel():
+        axi.set_aspect("equal")
+        axi.set_xlim(0, 16)
+        axi.set_ylim(0, 7)
+        axi.set_xlabel("x [m]")
+        axi.set_ylabel("y [m]")
+    fig.savefig(os.path.join(a.out, "scene_slope.png"), dpi=100)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("figure", choices=("time-integration", "nullspace", "vortex", "cut"))
+    ap.add_argument("figure", choices=("time-integration", "nullspace", "vortex", "cut",
+                                       "slope"))
     ap.add_argument("--ranks", type=int, default=1)
     ap.add_argument("--out", default="docs/img")
     a = ap.parse_args(argv)
     {"time-integration": time_integration, "nullspace": nullspace, "vortex": vortex,
-     "cut": cut}[a.figure](a)
+     "cut": cut, "slope": slope}[a.figure](a)
 
 
 if __name__ == "__main__":

@@ -33,6 +33,9 @@ OPTIONS = (
            "are removed at -scene_excavation_time"),
     Option("scene_excavation_time", "real", -1.0, "scene: time of the excavation [s] "
            "(default: the start of the stage whose options set it)"),
+    Option("scene_gravity_ramp", "real", 0.0, "scene: explicit runs ramp gravity up "
+           "linearly over this time [s] (0 = at once; the implicit stepper ramps over "
+           "-mpm_load_steps)", minimum=0.0),
 )
 
 
@@ -66,6 +69,12 @@ class Scene(Case):
         from petscmpm.excavation import Excavation
 
         self.excavation = Excavation.read(reader, dim, self.lo, self.hi)
+        self.gravity_ramp = reader.get("scene_gravity_ramp")
+        if self.gravity_ramp > 0 and reader.get("mpm_stepper") == "implicit":
+            raise UserError(f"option -scene_gravity_ramp: value {self.gravity_ramp:g} is not "
+                            "allowed with -mpm_stepper implicit; its quasi-static loads ramp "
+                            "over -mpm_load_steps")
+        self._gravity0 = None
 
     # ------------------------------------------------------------ Case API
     def domain(self):
@@ -109,6 +118,10 @@ class Scene(Case):
 
     def before_step(self, sim, time):
         self.excavation.maybe_apply(sim, time)
+        if self.gravity_ramp > 0:  # g(t) = g min(t / T_ramp, 1) at the step's start
+            if self._gravity0 is None:
+                self._gravity0 = sim.assembly.gravity.copy()
+            sim.assembly.gravity = self._gravity0 * min(time / self.gravity_ramp, 1.0)
 
     def summary(self, sim):
         out = {"bodies": bodies_mod.body_summary(sim, self.bodies)}

@@ -75,6 +75,7 @@ class Simulation:
 
     def __init__(self, reader, comm=None, handoff=None):
         """``handoff``: the state (``io.checkpoint.collect``) a previous stage ended with."""
+        t_init = wallclock.perf_counter()
         self.comm = comm or PETSc.COMM_WORLD
         self.mpi = self.comm.tompi4py()
         self.reader = reader
@@ -177,6 +178,8 @@ class Simulation:
 
         self.time = 0.0
         self.step_count = 0
+        self.migrated = 0
+        self.run_state = {}  # scalars a checkpoint keeps for the whole run
         self.case.initialize(self)
         self.material.initialize(self.particles)
         if self.particles.nbodies:  # bodies of their own density and spacing
@@ -194,16 +197,22 @@ class Simulation:
             self._adopt(checkpoint.restore(self, state))
         self.run_start = (self.time, self.step_count)
         self.case.after_setup(self)
+        if handoff is not None or "load_ramp" not in self.run_state:
+            # quasi-static loads are ramped up from an unstressed start only: an initial
+            # (K0) stress or a previous stage's state already carries them
+            with self.particles.access("stress") as s:
+                smax = self.mpi.allreduce(float(np.abs(s).max(initial=0.0)), op=_max())
+            self.run_state["load_ramp"] = int(smax == 0.0)
         # the initial state may have moved particles (an initial displacement) out of the
         # cells they were seeded in: send them to their owners before the first P2G
         self.particles.handle_outside(self.grid, self.outside, 0, 0.0)
-        initially_migrated = self.particles.migrate(self.grid)
+        self.migrated += self.particles.migrate(self.grid)
         from petscmpm.catalog import declare_all
         from petscmpm.options import OptionReader
 
         reader.known_elsewhere = set(declare_all(OptionReader(reader.database)).declared)
         reader.check_left()
-        self.migrated = initially_migrated
+        self.setup_time = wallclock.perf_counter() - t_init
 
     def _adopt(self, missing):
         """After a restore: state the checkpoint did not hold (another material or shape
@@ -333,6 +342,7 @@ class Simulation:
             "steps": self.step_count,
             "final_time": self.time,
             "wall_time_s": wallclock.perf_counter() - t0,
+            "setup_time_s": self.setup_time,
             "loop_time_s": loop_time,
             "particle_steps_per_s": self.particles.global_size * loop_steps / loop_time,
             "phase_time_s": {k: self.mpi.allreduce(v, op=_max()) for k, v in

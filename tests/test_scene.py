@@ -318,3 +318,17 @@ def test_scene_is_rank_independent_with_two_bodies():
         for b in ("soil", "ball") for k in ("kinetic", "strain")) and all(
         one["bodies"][b]["mass"] == two["bodies"][b]["mass"] for b in ("soil", "ball"))
     assert all_true(ok and two["bodies"]["ball"]["kinetic"] > 0), (rc, err[-1500:], one, two)
+
+
+def test_scene_vertical_cut_reproduces_the_vertical_cut_case():
+    # Claim: options/scene_vertical_cut.opts (a box body, gravity ramped by
+    # -scene_gravity_ramp) does the vertical_cut case's arithmetic: the same particles and
+    # the same energies after 40 steps of the collapse, to 1e-12 relative.
+    a = run_case({**read_opts_file("vertical_cut.opts"), "mpm_max_steps": 40,
+                  "mpm_monitor": 0})
+    b = run_case({**read_opts_file("scene_vertical_cut.opts"), "mpm_max_steps": 40,
+                  "mpm_monitor": 0})
+    ea, eb = a.summary["energy"], b.summary["energy"]
+    ok = a.summary["particles"] == b.summary["particles"] and all(
+        abs(ea[k] - eb[k]) <= 1e-12 * abs(ea[k]) for k in ("kinetic", "strain"))
+    assert all_true(ok and ea["kinetic"] > 0), (ea, eb)

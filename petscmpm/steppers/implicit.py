@@ -37,7 +37,8 @@ OPTIONS = (
     Option("mpm_implicit_rho_inf", "real", 0.8, "implicit generalized-alpha: spectral radius "
            "at infinite frequency", minimum=0.0, maximum=1.0),
     Option("mpm_load_steps", "int", 1, "quasi-static load steps (gravity and body forces "
-           "ramped linearly over them)", minimum=1),
+           "ramped linearly over them from an unstressed start; applied at once on an "
+           "initial stress or a previous stage's state)", minimum=1),
     Option("mpm_max_cuts", "int", 4, "times a non-converged step is retried with half the "
            "increment", minimum=0),
     Option("mpm_newmark_beta", "real", 0.25, "Newmark beta", minimum=0.0, strict_min=True,
@@ -349,7 +350,8 @@ class ImplicitStepper:
         while t_done < t_target - 1e-12 * dt:
             sub = min(inc, t_target - t_done)
             t_new = t_done + sub
-            if self.mode == "quasistatic":  # load factor = pseudo-time / final time
+            if self.mode == "quasistatic" and sim.run_state.get("load_ramp", 1):
+                # load factor = pseudo-time / final time (from an unstressed start)
                 sim.assembly.gravity = self._gravity0 * min(1.0, t_new / sim.final_time)
             sim.case.body_force(sim, t_new - self.alpha_f * sub)
             with sim.timers("Shape"):
