@@ -133,3 +133,24 @@ def test_two_stage_slope_gravity_then_excavation_and_failure():
             moved = float(np.max(np.hypot(*u.T))) > 0.01
     moved = COMM.bcast(moved, root=0)
     assert all_true(ok and moved), (rc, out[-2000:], err[-2000:])
+
+
+def test_implicit_restart_is_bit_identical_without_preconditioner_reuse():
+    # Claim: the implicit stepper continues bit for bit too, once the preconditioner keeps
+    # no state between steps: GAMG by default reuses the interpolation it built at the
+    # first step (measured: a restart then differs by 2e-15 relative in the strain energy,
+    # within the solver tolerance); with -pc_gamg_reuse_interpolation false it is exact.
+    from mpmtest import read_opts_file
+
+    d = _dir()
+    base = {**read_opts_file("scene_column.opts"), "pc_gamg_reuse_interpolation": "false"}
+    full = run_case({**base, "mpm_checkpoint": os.path.join(d, "a"),
+                     "mpm_checkpoint_interval": 2})
+    cont = run_case({**base, "mpm_restart": os.path.join(d, "a-2.h5")})
+    fa, fc = _fields_implicit(full), _fields_implicit(cont)
+    same = all(np.array_equal(fa[k], fc[k]) for k in fa)
+    assert all_true(same and cont.step_count == 4), full.summary["energy"]
+
+
+def _fields_implicit(sim):
+    return COMM.bcast(sim.gather_fields(["x", "stress", "F"]), root=0)

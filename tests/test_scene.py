@@ -172,11 +172,15 @@ def _gravity_stage_error(h):
 
 def test_implicit_gravity_stage_converges_to_the_layered_column():
     # Claim: gravity loading of the two layers (implicit quasi-static, linear elastic, no
-    # K0) converges to the layered column's exact sigma_yy: the error falls under
-    # refinement (observed 1.0e-2 -> 5.1e-3 -> 2.6e-3 with cpdi1, first order from the
-    # smeared layer interface and free top) and is below 2 % at h = 1/16 m.
-    errs = [_gravity_stage_error(h)[0] for h in (0.125, 0.0625, 0.03125)]
-    ok = errs[2] < errs[1] < errs[0] and errs[1] < 0.02
+    # K0) converges to the layered column's exact sigma_yy at first order: measured
+    # 2.26e-2, 1.13e-2, 5.64e-3 (and 2.82e-3 at h = 1/64), halving exactly with h, because
+    # CPDI1 on a grid-aligned column gives a displacement linear in each cell, so the
+    # stress is constant over a cell's particles while the exact one varies by rho g h.
+    from mpmtest import fitted_rate
+
+    hs = (0.125, 0.0625, 0.03125)
+    errs = [_gravity_stage_error(h)[0] for h in hs]
+    ok = errs[2] < errs[1] < errs[0] and errs[1] < 0.02 and fitted_rate(hs, errs) > 0.95
     assert all_true(ok), errs
 
 
@@ -332,3 +336,41 @@ def test_scene_vertical_cut_reproduces_the_vertical_cut_case():
     ok = a.summary["particles"] == b.summary["particles"] and all(
         abs(ea[k] - eb[k]) <= 1e-12 * abs(ea[k]) for k in ("kinetic", "strain"))
     assert all_true(ok and ea["kinetic"] > 0), (ea, eb)
+
+
+def test_element_seeding_shares_out_each_cells_area():
+    # Claim: -body_NAME_seed elements puts k^2 particles in each mesh cell (2 quads and 2
+    # triangles, k = 3: 36 particles) whose volumes add up to the mesh's area (4.5 m^2)
+    # to round-off; the particles lie inside the mesh.
+    d = _shared_dir()
+    path = os.path.join(d, "poly.msh")
+    if COMM.rank == 0:
+        _write_polygon_mesh(path)
+    COMM.Barrier()
+    sim = make_sim(_scene("mesh:" + path, {"body_soil_seed": "elements",
+                                            "body_soil_ppc": 3}))
+    f = _gather(sim, ["x", "vol0"])
+    from petscmpm.geometry import Polygon
+
+    inside = Polygon(np.array(POLY, float)).contains(f["x"])
+    ok = (f["x"].shape[0] == 36 and abs(f["vol0"].sum() - 4.5) < 1e-13 and inside.all()
+          and np.unique(f["id"]).size == 36)
+    assert all_true(ok), (f["x"].shape, f["vol0"].sum())
+
+
+def test_bad_scene_on_two_ranks_is_one_line_without_traceback():
+    # Claim: from the command line on 2 ranks, a bad scene stops with exit code 1 and one
+    # 'petscmpm: error:' line, no traceback and no hang (the checks are collective).
+    from mpmtest import PYTHON, run_child
+
+    base = ["mpiexec", "-n", "2", PYTHON, "-m", "petscmpm", "-options_file",
+            "options/scene_layers.opts", "-mpm_final_time", "1e-4"]
+    for extra, expect in ((["-body_rock_E", "1"], "unknown body 'rock'"),
+                          (["-body_sand_geometry", "polygon:0,1,0.5,1.5,0.5,1,0,1.5"],
+                           "crosses itself"),
+                          (["-scene_excavation", "disk:9,9,1"], "outside the grid box"),
+                          (["-mpm_restart", "/nonexistent.h5"], "no such file")):
+        rc, out, err = run_child(base + extra, timeout=120)
+        lines = [ln for ln in (out + err).splitlines() if "error" in ln.lower()]
+        ok = rc == 1 and len(lines) == 1 and expect in lines[0] and "Traceback" not in out + err
+        assert all_true(ok), (extra, rc, out[-1500:], err[-1500:])
