@@ -21,8 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from petscmpm import geometry
-from petscmpm.errors import UserError
-from petscmpm.options import Option, PrefixedReader
+from petscmpm.errors import OptionError, UserError
+from petscmpm.options import Option, PrefixedReader, _parse
+from petscmpm.particles import lattice_points
 
 NAME_RE = re.compile(r"[a-z][a-z0-9]*$")
 
@@ -153,7 +154,8 @@ def _read_profiles(reader, pre, material):
             continue
         param = opt[len(pre + "profile_"):]
         reader.declare(Option(opt, "reals", (), "body: parameter profile z1,v1,z2,v2,..."))
-        if param not in allowed:
+        declared = reader.declared.get(pre + param)
+        if param not in allowed or declared is None or declared.kind != "real":
             raise UserError(f"option -{opt}: unknown parameter {param!r} for a profile of "
                             f"material {material.name}; allowed: "
                             + ("|".join(allowed) if allowed else "none"))
@@ -165,6 +167,12 @@ def _read_profiles(reader, pre, material):
         if np.any(np.diff(z) <= 0):
             raise UserError(f"option -{opt}: value {','.join(f'{x:g}' for x in vals)!r} is "
                             "not allowed; the elevations z1 < z2 < ... must increase")
+        for x in v:  # every value within the parameter's own range (its option's)
+            try:
+                _parse(declared, repr(float(x)))
+            except OptionError:
+                raise UserError(f"option -{opt}: value {','.join(f'{x:g}' for x in vals)!r} "
+                                f"is not allowed; {param} {declared.allowed()}") from None
         material.check_profile(param, v, opt)
         out[param] = (z, v)
     return out
@@ -204,22 +212,6 @@ def apply_velocities(sim, bodies):
 
 
 # ------------------------------------------------------------------------- seeding
-def _lattice(grid, k, block):
-    """This rank's lattice points of k^dim per owned cell and their ids."""
-    dim, h = grid.dim, grid.h
-    start, end = grid.owned_cells()
-    axes = [np.arange(start[d], end[d]) for d in range(dim)]
-    cells = np.stack(np.meshgrid(*axes[::-1], indexing="ij")[::-1], -1).reshape(-1, dim)
-    sub = np.stack(np.meshgrid(*[np.arange(k)] * dim, indexing="ij")[::-1], -1).reshape(-1, dim)
-    X = (grid.lo + h * (cells[:, None, :] + (sub[None, :, :] + 0.5) / k)).reshape(-1, dim)
-    cell_flat = cells[:, 0].astype(np.int64)
-    if dim == 2:
-        cell_flat = cell_flat + cells[:, 1] * grid.ncells[0]
-    sub_flat = sub[:, 0] + (sub[:, 1] * k if dim == 2 else 0)
-    ids = (block + cell_flat[:, None] * k**dim + sub_flat[None, :]).reshape(-1)
-    return X, ids
-
-
 def seed(sim, bodies):
     """Fill the swarm with every body's particles (this rank's cells), grouped by body.
     Returns the (n, dim, dim) initial domain half vectors in the swarm's order."""
@@ -247,7 +239,7 @@ def seed(sim, bodies):
                 if not b.overlay:
                     blocks[b.ppc] = block
         if b.seed_mode == "lattice":
-            X, ids = _lattice(grid, b.ppc, block)
+            X, ids = lattice_points(grid, b.ppc, block)
             keep = b.region.contains(X)
             X, ids = X[keep], ids[keep]
             vol = np.full(X.shape[0], (grid.h / b.ppc) ** dim)

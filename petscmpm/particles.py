@@ -144,34 +144,13 @@ class Particles:
         ``cell_global_index * k^dim + sub_index``: the same on any number of ranks.
         """
         dim, k, h = self.dim, ppc, grid.h
-        start, end = grid.owned_cells()
-        axes = [np.arange(start[d], end[d]) for d in range(dim)]
-        cells = np.stack(np.meshgrid(*axes[::-1], indexing="ij")[::-1], -1).reshape(-1, dim)
-        sub = np.stack(np.meshgrid(*[np.arange(k)] * dim, indexing="ij")[::-1], -1).reshape(-1, dim)
-        X = (grid.lo + h * (cells[:, None, :] + (sub[None, :, :] + 0.5) / k)).reshape(-1, dim)
-        cell_flat = cells[:, 0].copy()
-        if dim == 2:
-            cell_flat += cells[:, 1] * grid.ncells[0]
-        sub_flat = sub[:, 0] + (sub[:, 1] * k if dim == 2 else 0)
-        ids = (cell_flat[:, None] * k**dim + sub_flat[None, :]).reshape(-1)
+        X, ids = lattice_points(grid, k)
         if inside is not None:
             keep = np.asarray(inside(X), dtype=bool)
             X, ids = X[keep], ids[keep]
         n = X.shape[0]
-        self.swarm.setLocalSizes(n, max(16, n // 10))
         vol = (h / k) ** dim
-        with self.access("x", "v", "mass", "vol0", "F", "stress", "id") as (x, v, m, v0, F, s, i):
-            x[:] = X
-            v[:] = 0.0
-            v0[:] = vol
-            m[:] = density * vol
-            F[:] = np.eye(dim).reshape(-1)
-            s[:] = 0.0
-            i[:, 0] = ids
-        if self.has("X0"):
-            with self.access("X0") as x0:
-                x0[:] = X
-        total = self.comm.tompi4py().allreduce(n)
+        total = self.fill(X, np.full(n, vol), np.full(n, density * vol), ids)
         if total == 0:
             raise UserError("seeding produced no particles: the case region does not meet the grid")
         return total
@@ -185,20 +164,8 @@ class Particles:
         if not np.all(grid.inside(X)):
             raise UserError("the case seeds particles outside the grid")
         mine = np.flatnonzero(owner == self.comm.getRank())
-        n = mine.size
-        self.swarm.setLocalSizes(n, max(16, n // 10))
-        with self.access("x", "v", "mass", "vol0", "F", "stress", "id") as (x, v, m, v0, F, s, i):
-            x[:] = X[mine]
-            v[:] = 0.0
-            v0[:, 0] = vol[mine]
-            m[:, 0] = density * vol[mine]
-            F[:] = np.eye(self.dim).reshape(-1)
-            s[:] = 0.0
-            i[:, 0] = mine
-        if self.has("X0"):
-            with self.access("X0") as x0:
-                x0[:] = X[mine]
-        return self.comm.tompi4py().allreduce(n), (None if domains is None else domains[mine])
+        total = self.fill(X[mine], vol[mine], density * vol[mine], mine)
+        return total, (None if domains is None else domains[mine])
 
     # ------------------------------------------------------------ migration
     def classify(self, grid):
@@ -267,6 +234,23 @@ class Particles:
         self.swarm.migrate(remove_sent_points=True)
         self.group_by_body()
         return moving
+
+
+def lattice_points(grid, k, block=0):
+    """This rank's lattice points, k^dim per owned cell at (i + 1/2)/k, and their ids
+    ``block + cell_global_index * k^dim + sub_index`` (the same on any number of ranks)."""
+    dim, h = grid.dim, grid.h
+    start, end = grid.owned_cells()
+    axes = [np.arange(start[d], end[d]) for d in range(dim)]
+    cells = np.stack(np.meshgrid(*axes[::-1], indexing="ij")[::-1], -1).reshape(-1, dim)
+    sub = np.stack(np.meshgrid(*[np.arange(k)] * dim, indexing="ij")[::-1], -1).reshape(-1, dim)
+    X = (grid.lo + h * (cells[:, None, :] + (sub[None, :, :] + 0.5) / k)).reshape(-1, dim)
+    cell_flat = cells[:, 0].astype(np.int64)
+    if dim == 2:
+        cell_flat = cell_flat + cells[:, 1] * grid.ncells[0]
+    sub_flat = sub[:, 0] + (sub[:, 1] * k if dim == 2 else 0)
+    ids = (block + cell_flat[:, None] * k**dim + sub_flat[None, :]).reshape(-1)
+    return X, ids
 
 
 @nb.njit(cache=True)

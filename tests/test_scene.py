@@ -66,6 +66,15 @@ def _write_polygon_mesh(path):
                  file_format="gmsh22", binary=False)
 
 
+def _polygon_mesh_file():
+    """POLY's mesh written once by rank 0 into a directory all ranks see."""
+    path = os.path.join(_shared_dir(), "poly.msh")
+    if COMM.rank == 0:
+        _write_polygon_mesh(path)
+    COMM.Barrier()
+    return path
+
+
 def _scene(geometry, extra=None):
     opts = {"mpm_case": "scene", "mpm_dim": 2, "scene_domain": "0,0,4,3",
             "scene_bodies": "soil", "body_soil_geometry": geometry, "mpm_h": 0.25,
@@ -78,11 +87,7 @@ def test_polygon_and_its_mesh_seed_the_same_particles():
     # Claim: a polygon and a meshio (gmsh) mesh of it seed exactly the same lattice points
     # (count, mass and positions bit for bit), including the points that lie on the slope
     # edge x + y = 3 and on the mesh's inner edges (each counted once).
-    d = _shared_dir()
-    path = os.path.join(d, "poly.msh")
-    if COMM.rank == 0:
-        _write_polygon_mesh(path)
-    COMM.Barrier()
+    path = _polygon_mesh_file()
     poly = "polygon:" + ",".join(f"{c:g}" for p in POLY for c in p)
     a = make_sim(_scene(poly))
     b = make_sim(_scene("mesh:" + path))
@@ -240,14 +245,31 @@ def test_excavation_removes_exactly_the_particles_inside():
 
 
 def test_profile_makes_a_parameter_linear_in_elevation():
-    # Claim: -body_NAME_profile_tresca_su z1,v1,z2,v2 gives each particle s_u interpolated
-    # at its elevation and constant beyond the ends (checked on every particle exactly).
+    # Claim: -body_NAME_profile_PARAM z1,v1,z2,v2 gives each particle the parameter
+    # interpolated at its elevation and constant beyond the ends (checked on every particle
+    # exactly), for the strength and the sensitivity of a Tresca clay and for E (the Lame
+    # constants of each particle); a profile outside the parameter's range is refused.
     opts = _scene("box:0,0,4,3", {"body_soil_material": "tresca",
-                                  "body_soil_profile_tresca_su": "1,2e4,2,1e4"})
+                                  "body_soil_profile_tresca_su": "1,2e4,2,1e4",
+                                  "body_soil_profile_tresca_sensitivity": "0,25,3,5",
+                                  "body_soil_tresca_xi95": 1.2,
+                                  "body_soil_profile_E": "0,1e6,3,4e6"})
     sim = make_sim(opts)
-    f = _gather(sim, ["x", "tresca_su"])
-    expect = np.interp(f["x"][:, 1], [1, 2], [2e4, 1e4])
-    assert all_true(np.array_equal(f["tresca_su"][:, 0], expect))
+    f = _gather(sim, ["x", "tresca_params", "lame"])
+    z = f["x"][:, 1]
+    prm = f["tresca_params"]
+    mu = np.interp(z, [0, 3], [1e6, 4e6]) / 2.0  # nu = 0 (the default)
+    ok = (np.array_equal(prm[:, 0], np.interp(z, [1, 2], [2e4, 1e4]))
+          and np.array_equal(prm[:, 3], 1.0 / np.interp(z, [0, 3], [25, 5]))
+          and np.all(prm[:, 4] == 1.2) and np.allclose(f["lame"][:, 1], mu, rtol=1e-15))
+    from petscmpm.errors import UserError
+
+    msg = ""
+    try:
+        make_sim({**opts, "body_soil_profile_tresca_sensitivity": "0,25,3,0.5"})
+    except UserError as exc:
+        msg = str(exc)
+    assert all_true(ok and "tresca_sensitivity allowed: a real number >= 1.0" in msg), msg
 
 
 @pytest.mark.parametrize("extra,expect", [
@@ -342,11 +364,7 @@ def test_element_seeding_shares_out_each_cells_area():
     # Claim: -body_NAME_seed elements puts k^2 particles in each mesh cell (2 quads and 2
     # triangles, k = 3: 36 particles) whose volumes add up to the mesh's area (4.5 m^2)
     # to round-off; the particles lie inside the mesh.
-    d = _shared_dir()
-    path = os.path.join(d, "poly.msh")
-    if COMM.rank == 0:
-        _write_polygon_mesh(path)
-    COMM.Barrier()
+    path = _polygon_mesh_file()
     sim = make_sim(_scene("mesh:" + path, {"body_soil_seed": "elements",
                                             "body_soil_ppc": 3}))
     f = _gather(sim, ["x", "vol0"])

@@ -77,16 +77,11 @@ class ElasticBase:
 
     # ------------------------------------------------------------ profiles
     def check_profile(self, param, values, option):
-        """Refuse profile values outside the parameter's range; remember the profile."""
-        lo, hi = {"E": (0.0, math.inf), "nu": (-1.0, 0.5), "density": (0.0, math.inf)}.get(
-            param, self.profile_range(param))
-        if np.any(values <= lo) or np.any(values >= hi):
+        """Remember a profile (its values were checked against the option's range)."""
+        if param == "nu" and np.any(values >= 0.5):
             raise UserError(f"option -{option}: value {','.join(f'{v:g}' for v in values)!r} "
-                            f"is not allowed; {param} must lie in ({lo:g}, {hi:g})")
+                            "is not allowed; an explicit compressible model needs nu < 0.5")
         self.profiled.add(param)
-
-    def profile_range(self, param):
-        return (0.0, math.inf)
 
     def set_profiles(self, rows, values):
         """Particle values of the profiled parameters (dict param -> (n,) array)."""

@@ -103,15 +103,17 @@ def _tresca_return(a, b, c, G, su_rate, xi, inv_st, xi95):
 
 
 @nb.njit(cache=True)
-def _update(L, dt, lame, su, beta, rate_ref, rate_modulus, inv_st, xi95,
-            F, stress, szz, xi, rate):
+def _update(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate):
     """F, stress (n, 4), out-of-plane stress szz, xi and the shear strain rate, in place;
-    ``lame`` rows [lambda, mu] and ``su`` rows s_u,ref: one, or one per particle."""
+    ``lame`` rows [lambda, mu] and ``prm`` rows [s_u,ref, beta, gamma_dot_ref, 1/S_t,
+    xi_95] (PARAMS): one, or one per particle."""
     Fn = np.empty(4)
     for p in range(stress.shape[0]):
         q = row(lame, p)
         lam, mu = lame[q, 0], lame[q, 1]
-        su_ref = su[row(su, p), 0]
+        q = row(prm, p)
+        su_ref, beta, rate_ref, inv_st, xi95 = (prm[q, 0], prm[q, 1], prm[q, 2], prm[q, 3],
+                                                prm[q, 4])
         update_f_row(L, dt, F, p, 2, Fn)
         d00, d11 = L[p, 0], L[p, 3]
         d01 = 0.5 * (L[p, 1] + L[p, 2])
@@ -155,10 +157,16 @@ def _energy(vol0, stress, szz, lame):
     return e
 
 
+# per-particle parameter rows of the kernels (-body_NAME_profile_<name>)
+PARAMS = ("tresca_su", "tresca_beta", "tresca_rate_ref", "tresca_sensitivity", "tresca_xi95")
+
+
 class Tresca(ElasticBase):
     name = "tresca"
     filtered_state = ("F",)
-    profile_parameters = ("E", "nu", "density", "tresca_su")
+    profile_parameters = ("E", "nu", "density", "tresca_su", "tresca_water_content",
+                          "tresca_a", "tresca_b", "tresca_beta", "tresca_rate_ref",
+                          "tresca_sensitivity", "tresca_xi95")
 
     def __init__(self, reader, dim, given=None):
         super().__init__(reader, dim, given)
@@ -166,8 +174,9 @@ class Tresca(ElasticBase):
             raise UserError("option -mpm_material: value 'tresca' is not allowed with "
                             "-mpm_dim 1; the Tresca model is plane strain (2D)")
         reader.declare(*OPTIONS)
-        get = reader.get
+        self._get = get = reader.get  # a profile may need an option read lazily here
         self.water_content = get("mpm_tresca_water_content")
+        self.a = self.b = None
         if self.water_content > 0.0:  # eq. 69
             self.a, self.b = get("mpm_tresca_a"), get("mpm_tresca_b")
             self.su_ref = self.a * self.water_content ** (-self.b)
@@ -178,27 +187,63 @@ class Tresca(ElasticBase):
         self.rate_modulus = get("mpm_tresca_rate_modulus") if self.beta > 0.0 else False
         self.sensitivity = get("mpm_tresca_sensitivity")
         self.xi95 = get("mpm_tresca_xi95") if self.sensitivity > 1.0 else 1.0
+        self.beta_max = self.beta
+
+    def _row(self):
+        return np.array([[self.su_ref, self.beta, self.rate_ref, 1.0 / self.sensitivity,
+                          self.xi95]])
 
     def own_fields(self):
         out = [("stress_zz", 1, REAL), ("plastic_shear_strain", 1, REAL),
                ("shear_strain_rate", 1, REAL)]
-        if "tresca_su" in self.profiled:
-            out.append(("tresca_su", 1, REAL))
+        if self.profiled - {"E", "nu", "density"}:
+            out.append(("tresca_params", len(PARAMS), REAL))
         return out
 
-    def profile_range(self, param):
-        return (0.0, math.inf)  # tresca_su > 0
+    def check_profile(self, param, values, option):
+        """A profile of a parameter that switches an effect on reads the options that
+        effect needs (the rate effect's reference rate, the softening's xi_95, a and b)."""
+        super().check_profile(param, values, option)
+        if param == "tresca_beta":
+            self.beta_max = max(self.beta_max, float(np.max(values)))
+            if self.beta == 0.0:
+                self.rate_ref = self._get("mpm_tresca_rate_ref")
+                self.rate_modulus = self._get("mpm_tresca_rate_modulus")
+        if param == "tresca_sensitivity" and self.sensitivity == 1.0:
+            self.xi95 = self._get("mpm_tresca_xi95")
+        if param == "tresca_water_content" and self.a is None:
+            self.a, self.b = self._get("mpm_tresca_a"), self._get("mpm_tresca_b")
+        if param in ("tresca_a", "tresca_b") and self.water_content == 0.0 \
+                and "tresca_water_content" not in self.profiled:
+            raise UserError(f"option -{option}: not used by this run (a and b give s_u from "
+                            "the water content: set or profile tresca_water_content first)")
 
     def set_own_profiles(self, rows, values):
+        if not self.profiled - {"E", "nu", "density"}:
+            return
+        n = rows.local_size
+        col = {p: np.full(n, v) for p, v in zip(PARAMS, self._row()[0], strict=True)}
         if "tresca_su" in values:
-            with rows.access("tresca_su") as su:
-                su[:, 0] = values["tresca_su"]
+            col["tresca_su"] = values["tresca_su"]
+        elif {"tresca_water_content", "tresca_a", "tresca_b"} & set(values):
+            w = values.get("tresca_water_content", np.full(n, self.water_content))
+            a = values.get("tresca_a", np.full(n, self.a))
+            b = values.get("tresca_b", np.full(n, self.b))
+            col["tresca_su"] = a * w ** (-b)  # eq. 69
+        for p in ("tresca_beta", "tresca_rate_ref", "tresca_xi95"):
+            if p in values:
+                col[p] = values[p]
+        if "tresca_sensitivity" in values:
+            col["tresca_sensitivity"] = 1.0 / values["tresca_sensitivity"]
+        with rows.access("tresca_params") as prm:
+            for k, p in enumerate(PARAMS):
+                prm[:, k] = col[p]
 
-    def strength(self, rows):
-        """(m, 1) rows s_u,ref: one per particle if profiled, else one for all."""
-        if "tresca_su" in self.profiled:
-            return rows.access("tresca_su")
-        return _constant(np.array([[self.su_ref]]))
+    def parameters(self, rows):
+        """(m, 5) rows of PARAMS: one per particle if profiled, else one for all."""
+        if self.profiled - {"E", "nu", "density"}:
+            return rows.access("tresca_params")
+        return _constant(self._row())
 
     def initialize(self, particles):
         """Start unstressed (the case sets a geostatic state if it has one)."""
@@ -208,9 +253,8 @@ class Tresca(ElasticBase):
             return
         with particles.access("F", "stress", "stress_zz", "plastic_shear_strain",
                               "shear_strain_rate") as (F, s, szz, xi, rate), \
-                self.lame(particles) as lame, self.strength(particles) as su:
-            _update(L, dt, lame, su, self.beta, self.rate_ref, self.rate_modulus,
-                    1.0 / self.sensitivity, self.xi95, F, s, szz, xi, rate)
+                self.lame(particles) as lame, self.parameters(particles) as prm:
+            _update(L, dt, lame, prm, self.rate_modulus, F, s, szz, xi, rate)
 
     def strain_energy(self, particles) -> float:
         with particles.access("vol0", "stress", "stress_zz") as (v0, s, szz), \
@@ -222,8 +266,8 @@ class Tresca(ElasticBase):
 
     def implicit_error(self):
         """Why the implicit stepper cannot use this configuration, or None."""
-        if self.beta > 0.0:
-            return (f"option -mpm_tresca_beta: value {self.beta:g} is not allowed with "
+        if self.beta_max > 0.0:
+            return (f"option -mpm_tresca_beta: value {self.beta_max:g} is not allowed with "
                     "-mpm_stepper implicit (no strain rate in a quasi-static step); use 0")
         return None
 
@@ -237,9 +281,9 @@ class Tresca(ElasticBase):
             from petscmpm.materials import implicit_kernels as ik
 
             ik.trial_kinematics(H, F, state["F"])
-            with self.lame(particles) as lame, self.strength(particles) as su:
-                _trial_implicit(H, lame, su, 1.0 / self.sensitivity, self.xi95, s, szz, xi,
-                                state["stress"], state["szz"], state["xi"], state["tangent"])
+            with self.lame(particles) as lame, self.parameters(particles) as prm:
+                _trial_implicit(H, lame, prm, s, szz, xi, state["stress"], state["szz"],
+                                state["xi"], state["tangent"])
 
     def tangent(self, particles, H, state, out):
         out[:] = state["tangent"]
@@ -262,8 +306,7 @@ class Tresca(ElasticBase):
 
 # ------------------------------------------------------------------------- implicit
 @nb.njit(cache=True)
-def _trial_implicit(H, lame, su, inv_st, xi95, stress_n, szz_n, xi_n,
-                    stress, szz, xi, tangent):
+def _trial_implicit(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, xi, tangent):
     """Small-strain trial for the implicit stepper: sigma = sigma^n + C:sym(H), the in-plane
     Tresca return of ``_update`` (no spin, no rate effect), and the consistent tangent
     d sigma / d H (n, 16) of the return: with n = s_tr / tau_tr, f = tau / tau_tr and
@@ -271,7 +314,8 @@ def _trial_implicit(H, lame, su, inv_st, xi95, stress_n, szz_n, xi_n,
     for p in range(H.shape[0]):
         q = row(lame, p)
         lam, mu = lame[q, 0], lame[q, 1]
-        su_ref = su[row(su, p), 0]
+        q = row(prm, p)
+        su_ref, inv_st, xi95 = prm[q, 0], prm[q, 3], prm[q, 4]
         d00, d11 = H[p, 0], H[p, 3]
         d01 = 0.5 * (H[p, 1] + H[p, 2])
         tr = d00 + d11
