@@ -7,6 +7,11 @@ independent of the constitutive law in the reference coordinate Y:
 (the first Piola-Kirchhoff P_yy balances the weight below... above Y, and for
 F = diag(1, F_yy) the Cauchy sigma_yy equals P_yy).  Error (issue 5):
     e = sum_p |sigma_yy,p - sigma_yy(Y_p)| V_p / (V_0 rho_0 g l0),  V_0 = total volume.
+Displacement (issue 18): the vertical stretch lambda(Y) = F_yy solves the uniaxial-strain
+law with P_yy = sigma_yy(Y): for the neo-Hookean solid mu (lambda^2 - 1) + lam ln lambda =
+sigma_yy(Y) lambda (Newton from lambda = 1), for small-strain elasticity
+lambda = 1 + sigma_yy / (lam + 2 mu); u_y(Y) = int_0^Y (lambda - 1) dY (Gauss-Legendre), and
+    displacement_rms = sqrt(sum_p V_p^0 (u_p - u_y(Y_p))^2 / V_0) / |u_y(l0)|.
 """
 
 from __future__ import annotations
@@ -57,15 +62,38 @@ class Column(Case):
     def exact_syy(self, Y):
         return -self.rho * self.g * (self.l0 - Y)
 
+    def stretch(self, Y, material):
+        """Exact lambda = F_yy(Y) of the confined column under its full weight."""
+        s = self.exact_syy(np.asarray(Y, dtype=float))
+        lam, mu = material.lam, material.mu
+        if material.name != "neo_hookean":
+            return 1.0 + s / (lam + 2.0 * mu)
+        x = np.ones_like(s)
+        for _ in range(50):  # Newton on f = mu (x^2 - 1) + lam ln x - s x
+            f = mu * (x * x - 1.0) + lam * np.log(x) - s * x
+            x = x - f / (2.0 * mu * x + lam / x - s)
+        return x
+
+    def exact_uy(self, Y, material, order=24):
+        """u_y(Y) = int_0^Y (lambda - 1) dY, Gauss-Legendre with ``order`` points."""
+        t, w = np.polynomial.legendre.leggauss(order)
+        Y = np.asarray(Y, dtype=float)
+        pts = 0.5 * Y[:, None] * (t[None, :] + 1.0)
+        return 0.5 * Y * ((self.stretch(pts, material) - 1.0) @ w)
+
     def errors(self, sim, time):
-        with sim.particles.access("X0", "stress", "vol0", "F") as (X, s, v0, F):
+        with sim.particles.access("X0", "x", "stress", "vol0", "F") as (X, x, s, v0, F):
             J = F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2]
             vol = v0[:, 0] * J
+            du = (x[:, 1] - X[:, 1]) - self.exact_uy(X[:, 1], sim.material)
             loc = np.array([np.sum(np.abs(s[:, 3] - self.exact_syy(X[:, 1])) * vol),
-                            v0[:, 0].sum(), float(np.max(1 - F[:, 3], initial=0.0))])
-        tot = sim.mpi.allreduce(loc[:2])
-        strain = sim.mpi.allreduce(loc[2], op=_max())
+                            v0[:, 0].sum(), float(np.sum(v0[:, 0] * du * du)),
+                            float(np.max(1 - F[:, 3], initial=0.0))])
+        tot = sim.mpi.allreduce(loc[:3])
+        strain = sim.mpi.allreduce(loc[3], op=_max())
+        top = abs(float(self.exact_uy(np.array([self.l0]), sim.material)[0]))
         return {"stress_normalised": float(tot[0] / (tot[1] * self.rho * self.g * self.l0)),
+                "displacement_rms": float(np.sqrt(tot[2] / tot[1]) / top),
                 "max_vertical_compression": float(strain)}
 
 

@@ -296,23 +296,31 @@ def test_bad_scene_input_is_one_line(extra, expect):
     assert all_true(expect in msg and "\n" not in msg), msg
 
 
-def test_mesh_with_only_lines_is_refused():
+def test_mesh_with_only_lines_or_garbage_is_refused():
+    # Claim: a mesh file holding only lines, or bytes meshio cannot parse, is one line
+    # naming the file and what is wrong.
     import meshio
 
     from petscmpm.errors import UserError
 
     d = _shared_dir()
-    path = os.path.join(d, "lines.vtu")
+    lines, junk = os.path.join(d, "lines.vtu"), os.path.join(d, "junk.msh")
     if COMM.rank == 0:
-        meshio.write(path, meshio.Mesh(np.array([[0, 0, 0], [1, 0, 0.0]]),
-                                       [("line", np.array([[0, 1]]))]))
+        meshio.write(lines, meshio.Mesh(np.array([[0, 0, 0], [1, 0, 0.0]]),
+                                        [("line", np.array([[0, 1]]))]))
+        with open(junk, "w") as fh:
+            fh.write("$MeshFormat\nthis is not gmsh\n")
     COMM.Barrier()
-    msg = ""
-    try:
-        make_sim(_scene("mesh:" + path))
-    except UserError as exc:
-        msg = str(exc)
-    assert all_true("has no 2D cells" in msg and "line" in msg), msg
+    msgs = []
+    for path in (lines, junk):
+        try:
+            make_sim(_scene("mesh:" + path))
+            msgs.append("")
+        except UserError as exc:
+            msgs.append(str(exc))
+    ok = ("has no 2D cells" in msgs[0] and "line" in msgs[0] and "meshio cannot read" in
+          msgs[1] and "junk.msh" in msgs[1] and all("\n" not in m for m in msgs))
+    assert all_true(ok), msgs
 
 
 def test_scene_is_rank_independent_with_two_bodies():
