@@ -186,12 +186,18 @@ class MeshRegion(Region):
     def read(cls, path, option, spec):
         if not os.path.isfile(path):
             raise _bad(option, spec, f"mesh file {path!r} does not exist")
+        import contextlib
+        import io
+
         import meshio
 
-        try:
-            mesh = meshio.read(path)
-        except Exception as exc:  # meshio raises many kinds; the message is the story
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        said = io.StringIO()
+        try:  # meshio prints some of its complaints and may even exit: keep both here
+            with contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):
+                mesh = meshio.read(path)
+        except (Exception, SystemExit) as exc:
+            text = (str(exc) if not isinstance(exc, SystemExit) else "") or said.getvalue()
+            first = (text.strip().splitlines() or [type(exc).__name__])[0]
             raise _bad(option, spec, f"meshio cannot read {path!r}: {first}") from None
         tris, quads = [], []
         for block in mesh.cells:
