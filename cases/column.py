@@ -12,6 +12,8 @@ law with P_yy = sigma_yy(Y): for the neo-Hookean solid mu (lambda^2 - 1) + lam l
 sigma_yy(Y) lambda (Newton from lambda = 1), for small-strain elasticity
 lambda = 1 + sigma_yy / (lam + 2 mu); u_y(Y) = int_0^Y (lambda - 1) dY (Gauss-Legendre), and
     displacement_rms = sqrt(sum_p V_p^0 (u_p - u_y(Y_p))^2 / V_0) / |u_y(l0)|.
+stress_recovered_normalised is the stress error of the double-mapped stress
+(petscmpm/recovery.py).
 """
 
 from __future__ import annotations
@@ -82,17 +84,24 @@ class Column(Case):
         return 0.5 * Y * ((self.stretch(pts, material) - 1.0) @ w)
 
     def errors(self, sim, time):
+        from petscmpm.recovery import recovered_stress
+
+        rec = recovered_stress(sim)
         with sim.particles.access("X0", "x", "stress", "vol0", "F") as (X, x, s, v0, F):
             J = F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2]
             vol = v0[:, 0] * J
+            exact = self.exact_syy(X[:, 1])
             du = (x[:, 1] - X[:, 1]) - self.exact_uy(X[:, 1], sim.material)
-            loc = np.array([np.sum(np.abs(s[:, 3] - self.exact_syy(X[:, 1])) * vol),
+            loc = np.array([np.sum(np.abs(s[:, 3] - exact) * vol),
                             v0[:, 0].sum(), float(np.sum(v0[:, 0] * du * du)),
+                            np.sum(np.abs(rec[:, 3] - exact) * vol),
                             float(np.max(1 - F[:, 3], initial=0.0))])
-        tot = sim.mpi.allreduce(loc[:3])
-        strain = sim.mpi.allreduce(loc[3], op=_max())
+        tot = sim.mpi.allreduce(loc[:4])
+        strain = sim.mpi.allreduce(loc[4], op=_max())
         top = abs(float(self.exact_uy(np.array([self.l0]), sim.material)[0]))
-        return {"stress_normalised": float(tot[0] / (tot[1] * self.rho * self.g * self.l0)),
+        scale = tot[1] * self.rho * self.g * self.l0
+        return {"stress_normalised": float(tot[0] / scale),
+                "stress_recovered_normalised": float(tot[3] / scale),
                 "displacement_rms": float(np.sqrt(tot[2] / tot[1]) / top),
                 "max_vertical_compression": float(strain)}
 

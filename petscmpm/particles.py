@@ -56,6 +56,9 @@ class Particles:
         # 'body' (materials then work on contiguous ranges): see group_by_body
         self.nbodies = 0
         self.body_start = np.zeros(1, dtype=np.int64)
+        # the positions that decide a particle's cell and owner: "x", or "X0" when the
+        # implicit stepper works in the total-Lagrangian frame (shapes at X0)
+        self.position_field = "x"
 
     # --------------------------------------------------------------- access
     @property
@@ -175,7 +178,7 @@ class Particles:
         if self._owner is None or self._owner.shape[0] < n:
             self._owner = np.empty(int(n * 1.25) + 16, dtype=np.int64)
         owner = self._owner[:n]
-        with self.access("x") as x:
+        with self.access(self.position_field) as x:
             nout, nmove = _classify(x, grid.lo, grid.hi, grid.h,
                                     np.asarray(grid.ncells, dtype=np.int64),
                                     grid.cell_rank_offset, self.comm.getRank(), owner)

@@ -76,12 +76,13 @@ class ResidualAssembly:
 
     def assemble(self, particles, cache, stress=None, mode=transfer.MASS_MOMENTUM |
                  transfer.FORCES, affine=None, affine_kind=transfer.AFFINE_GIVEN,
-                 velocity=None):
+                 velocity=None, F=None):
         """Owned grid array (nodes, dof) of this P2G.  Collective.
 
         ``stress`` replaces the committed stress (trial stresses), ``affine`` (n, dim*dim)
         adds an affine part of kind ``affine_kind`` to the projected velocity (see
-        ``transfer.p2g``), ``velocity`` replaces v_p.
+        ``transfer.p2g``), ``velocity`` replaces v_p, ``F`` the deformation gradient that
+        sets the volumes V_p = det(F_p) V_p^0 (the total-Lagrangian frame passes I).
         """
         self.loc.zeroEntries()
         la = self.loc.getArray().reshape(-1, self.dof)
@@ -92,6 +93,8 @@ class ResidualAssembly:
             fv = dict(zip(names, views, strict=True))
             if velocity is not None:
                 fv["v"] = velocity
+            if F is not None:
+                fv["F"] = F
             vecs = self._gather_vectors(particles, fv)
             g = self.grid
             stray = transfer.p2g(cache.idx, cache.w, cache.gw, fv["mass"], vecs,

@@ -254,9 +254,9 @@ class Simulation:
     def map_to_grid(self):
         """Shape functions at the current positions and a P2G: the grid state that the
         particles imply now (output, diagnostics).  Collective."""
-        self.cache.resize(self.particles.local_size)
-        with self.particles.access("x") as x:
-            self.shape.evaluate(self.grid, x, self.cache, self.particles)
+        from petscmpm.steppers.frames import evaluate_shapes
+
+        evaluate_shapes(self)  # where the particles are owned (X0 in a total frame)
         name = self.stepper.affine_field()
         if name is None:
             return self.assembly.assemble(self.particles, self.cache)

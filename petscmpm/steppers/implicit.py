@@ -26,9 +26,9 @@ from petsc4py import PETSc
 
 from petscmpm import transfer
 from petscmpm.errors import UserError
-from petscmpm.materials.implicit_kernels import relative_pk1
 from petscmpm.options import Option
 from petscmpm.particles import REAL
+from petscmpm.steppers.frames import FRAMES, make_frame
 
 OPTIONS = (
     Option("mpm_implicit_mode", "choice", "quasistatic", "implicit formulation: static "
@@ -44,6 +44,10 @@ OPTIONS = (
     Option("mpm_newmark_beta", "real", 0.25, "Newmark beta", minimum=0.0, strict_min=True,
            maximum=0.5),
     Option("mpm_newmark_gamma", "real", 0.5, "Newmark gamma", minimum=0.5, maximum=1.0),
+    Option("mpm_implicit_frame", "choice", "updated", "implicit kinematics: updated "
+           "Lagrangian (shapes at the current positions) or total Lagrangian (shapes at the "
+           "reference positions; quasi-static, no loss of accuracy over load steps)",
+           choices=FRAMES),
 )
 
 
@@ -148,6 +152,15 @@ class ImplicitStepper:
                 raise UserError("option -mpm_dt: value 0 is not allowed; the implicit "
                                 "dynamic stepper needs a fixed time step")
         self.dynamic = self.mode != "quasistatic"
+        self.frame = make_frame(reader.get("mpm_implicit_frame"), dim)
+        if self.frame.name == "total":
+            if self.dynamic:
+                raise UserError(f"option -mpm_implicit_frame: value 'total' is not allowed "
+                                f"with -mpm_implicit_mode {self.mode}; use quasistatic")
+            if hasattr(sim.shape, "advect"):
+                raise UserError(f"option -mpm_implicit_frame: value 'total' is not allowed "
+                                f"with -mpm_shape {sim.shape_name} (its corners move with the "
+                                "grid); use cpdi1, cpgimp, ugimp, linear or a B-spline")
         self.p2g_vectors = ("v", "a") if self.dynamic else ("v",)
         self.force_scale = 1.0  # 1 - alpha_f while solving, 1 when committing
         da = grid.da
@@ -175,7 +188,8 @@ class ImplicitStepper:
 
     # ------------------------------------------------------------ plugin API
     def fields(self):
-        return [("a", self.dim, REAL)] if self.dynamic else []
+        out = [("a", self.dim, REAL)] if self.dynamic else []
+        return out + [(n, bs, REAL) for n, bs, _ in self.frame.fields]
 
     def affine_field(self):
         return None
@@ -201,6 +215,12 @@ class ImplicitStepper:
         if dt >= remaining * (1 - 1e-12):
             return remaining
         return remaining / int(np.ceil(remaining / dt - 1e-9))
+
+    def _volume_F(self):
+        """The F that sets the P2G volumes: the particles' own, or I in the total frame."""
+        if self.frame.name == "updated":
+            return None
+        return self.frame.identity(self.sim.particles.local_size)
 
     # ----------------------------------------------------------- checkpoint
     def checkpoint_state(self):
@@ -239,18 +259,16 @@ class ImplicitStepper:
         if st.get("n") != n:
             st.update(n=n, F=np.zeros((n, self.dim**2)), stress=np.zeros((n, self.dim**2)),
                       P=np.zeros((n, self.dim**2)))
+        H = self.frame.current_gradient(sim.particles, H)
         sim.material.trial(sim.particles, H, st)
-        if getattr(sim.material, "small_strain", False):
-            st["P"][:] = st["stress"]
-        else:
-            relative_pk1(H, st["stress"], st["P"])
+        self.frame.stress_for_p2g(sim.material, H, st)
         return H
 
     def _function(self, snes, X, Fv):
         sim = self.sim
         self._trial(X)
         g = sim.assembly.assemble(sim.particles, sim.cache, stress=self.state["P"],
-                                  mode=transfer.FORCES)
+                                  mode=transfer.FORCES, F=self._volume_F())
         out = Fv.getArray().reshape(-1, self.dim)
         assemble_residual(g, sim.assembly.o_fint, self.dim, self.mass, self.free,
                           self._du_owned, X.getArray(readonly=True).reshape(-1, self.dim),
@@ -266,14 +284,14 @@ class ImplicitStepper:
         H = self._trial(X)
         n, dim = H.shape[0], self.dim
         T = np.zeros((n, dim**4))
-        sim.material.tangent(sim.particles, H, self.state, T)
+        sim.material.tangent(self.frame.view(sim.particles), H, self.state, T)
         nn = sim.cache.idx.shape[1]
         m = n * (nn * dim) ** 2
         nown = self.mass.shape[0]
         rows = np.empty(m + nown * dim, dtype=PETSc.IntType)
         cols = np.empty_like(rows)
         vals = np.zeros(m + nown * dim)
-        with sim.particles.access("vol0", "F") as (v0, F):
+        with self.frame.view(sim.particles).access("vol0", "F") as (v0, F):
             q = tangent_triplets(sim.cache.idx, sim.cache.gw, v0, F, T, dim, rows, cols, vals)
         vals[:q] *= self.force_scale  # d H_{1-alpha_f} / d du
         # inertia and the identity on every owned dof (value set below) keep the diagonal
@@ -299,8 +317,10 @@ class ImplicitStepper:
         grid, dim = sim.grid, self.dim
         cache = sim.cache
         cache.resize(sim.particles.local_size)
-        with sim.particles.access("x") as x:
-            sim.shape.evaluate(grid, x, cache, sim.particles)
+        sim.particles.position_field = self.frame.position_field
+        ref = self.frame.view(sim.particles)
+        with ref.access("x") as x:
+            sim.shape.evaluate(grid, x, cache, ref)
         if sim.filter is not None:  # project the committed state before the solve
             sim.filter.apply(sim, cache)
         self._H = np.zeros((0, dim * dim))
