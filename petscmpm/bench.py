@@ -73,9 +73,14 @@ def main(argv=None):
                     help="instead: null-space filter overhead in 1D (wave_1d) and 2D (block)")
     ap.add_argument("--scenes", action="store_true",
                     help="instead: a two-body scene against the same scene as one body")
+    ap.add_argument("--frames", default="",
+                    help="instead: implicit updated vs total frame on the large-strain "
+                         "column at these h (comma list)")
     a = ap.parse_args(argv)
     if a.scenes:
         return scenes(a)
+    if a.frames:
+        return frames(a)
     if a.schemes:
         return schemes(a)
     if a.filter:
@@ -182,6 +187,29 @@ def scenes(a):
     for name, (n, ms, mat, mig, setup) in rows.items():
         print(f"| {name} | {n:.3g} | {setup:.2f} | {ms:.1f} | {mat:.1f} | {mig:.1f} | "
               f"{ms / base:.3f} |", flush=True)
+
+
+def frames(a):
+    """Cost of the total-Lagrangian frame against the updated one per Newton iteration and
+    per load step (options/column_large_strain.opts, CPDI1, 4 load steps), and of the
+    stress recovery (the case's error evaluation, one P2G + G2P per stress pair)."""
+    ranks = int(a.ranks.split(",")[0])
+    print(f"| h [m] | particles | frame | Newton its | loop [s] | per Newton it [ms] | "
+          f"per load step [ms] | recovery + errors [ms] | ({ranks} ranks) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for h in (float(v) for v in a.frames.split(",")):
+        for frame in ("updated", "total"):
+            best = None
+            for _ in range(3):
+                s = run(h, "cpdi1", ranks, 10**9, opts="options/column_large_strain.opts",
+                        extra=["-mpm_implicit_frame", frame])
+                if best is None or s["wall_time_s"] < best["wall_time_s"]:
+                    best = s
+            its = best["time_integration"]["newton_iterations"]
+            loop = best["wall_time_s"]
+            print(f"| {h:g} | {best['particles']} | {frame} | {its} | {loop:.3f} | "
+                  f"{1e3 * loop / its:.2f} | {1e3 * loop / best['steps']:.1f} | "
+                  f"{1e3 * best['errors_time_s']:.1f} |", flush=True)
 
 
 def schemes(a):

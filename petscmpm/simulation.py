@@ -350,9 +350,11 @@ class Simulation:
             "energy": self.energies(),
             "momentum": self.momenta(),
         }
+        t_err = wallclock.perf_counter()
         errors = self.case.errors(self, self.time)
         if errors is not None:
             self.summary["errors"] = errors
+            self.summary["errors_time_s"] = wallclock.perf_counter() - t_err
         self.summary.update(self.case.summary(self))
         if self.summary_file and self.mpi.rank == 0:
             with open(self.summary_file, "w") as fh:
