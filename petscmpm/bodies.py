@@ -63,9 +63,6 @@ class Body:
     k0: float
     profiles: dict = field(default_factory=dict)  # parameter -> (z (m,), v (m,))
 
-    def fields(self):
-        return []
-
     @property
     def prefix(self):
         return f"body_{self.name}_"

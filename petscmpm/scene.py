@@ -86,10 +86,7 @@ class Scene(Case):
         return MaterialSet([b.name for b in self.bodies], [b.material for b in self.bodies])
 
     def fields(self):
-        out = [("body", 1, INT), ("X0", self.dim, REAL)]
-        for b in self.bodies:
-            out += [f for f in b.fields() if f not in out]
-        return out
+        return [("body", 1, INT), ("X0", self.dim, REAL)]
 
     def seed(self, sim):
         """Seed every body (lattice or mesh elements), grouped by body; returns the domain
