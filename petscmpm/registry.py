@@ -33,6 +33,7 @@ def _builtin(kind: str) -> dict:
             "linear_elastic": "petscmpm.materials.linear_elastic:LinearElastic",
             "neo_hookean": "petscmpm.materials.neo_hookean:NeoHookean",
             "tresca": "petscmpm.materials.tresca:Tresca",
+            "mohr_coulomb": "petscmpm.materials.mohr_coulomb:MohrCoulomb",
         },
         "steppers": {
             "explicit": "petscmpm.steppers.explicit:ExplicitStepper",

@@ -1,0 +1,393 @@
+"""Mohr-Coulomb for drained soil: non-associated, perfectly plastic, plane strain.
+
+Tension positive, principal stresses sigma_1 >= sigma_2 >= sigma_3 of the 3D stress (the
+in-plane pair and the carried out-of-plane sigma_zz).  Yield surface and plastic potential
+(de Souza Neto, Peric & Owen 2008, "Computational Methods for Plasticity", ch. 8):
+
+    f = (sigma_1 - sigma_3) + (sigma_1 + sigma_3) sin(phi) - 2 c cos(phi),
+    g = (sigma_1 - sigma_3) + (sigma_1 + sigma_3) sin(psi),
+
+with an optional tension cut-off sigma_1 <= T (Rankine, -mpm_mc_tension; applied first, then
+Mohr-Coulomb on its result).  The return mapping works in principal stresses (isotropic
+elasticity keeps the trial eigenvectors): the main plane, the two edges (sigma_1 = sigma_2 or
+sigma_2 = sigma_3, two planes active) and the apex sigma = c cot(phi) I, each selected by
+the ordering of the returned principal stresses and the sign of the multipliers.  The
+consistent tangent is that of the return as an isotropic function of the trial stress
+(de Souza Neto et al., appendix A): in principal space dsigma_i/dsigma^tr_j = I - D n_g
+(n_f^T A^-1) per active set, and in plane the spin term (sigma_a - sigma_b)/(sigma^tr_a -
+sigma^tr_b) (I_s - E_a x E_a - E_b x E_b); times the elastic C.  The explicit update
+integrates the stress in the Jaumann rate form of the Tresca model before the return.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from petscmpm.errors import UserError
+from petscmpm.materials.base import ElasticBase, _constant, row
+from petscmpm.options import Option
+from petscmpm.particles import REAL
+from petscmpm.transfer import update_f_row
+
+OPTIONS = (
+    Option("mpm_mc_c", "real", 1.0e4, "Mohr-Coulomb: cohesion c' [Pa]", minimum=0.0),
+    Option("mpm_mc_phi", "real", 30.0, "Mohr-Coulomb: friction angle phi' [deg]",
+           minimum=0.0, maximum=89.9),
+    Option("mpm_mc_psi", "real", 0.0, "Mohr-Coulomb: dilatancy angle psi [deg] (<= phi; "
+           "psi = phi is associated flow)", minimum=0.0, maximum=89.9),
+    Option("mpm_mc_tension", "real", -1.0, "Mohr-Coulomb: tension cut-off T on the largest "
+           "principal stress [Pa] (default: none, the apex c cot phi)", minimum=0.0),
+)
+# per-particle parameter rows of the kernels: [c, sin phi, cos phi, sin psi, T]
+PARAMS = ("mc_c", "mc_phi", "mc_psi", "mc_tension")
+NO_CUTOFF = 1e300
+
+
+# ------------------------------------------------------------ principal-space returns
+@nb.njit(cache=True, inline="always")
+def _dn(lam, mu, n, out):
+    """out = D n for the isotropic elastic D in principal space: lam tr(n) + 2 mu n_i."""
+    t = n[0] + n[1] + n[2]
+    for i in range(3):
+        out[i] = lam * t + 2.0 * mu * n[i]
+
+
+@nb.njit(cache=True)
+def principal_return(s, lam, mu, c, sphi, cphi, spsi, T, out, Ds):
+    """Return of sorted principal trial stresses s (s0 >= s1 >= s2) onto the tension
+    cut-off and the Mohr-Coulomb surface; ``out`` the returned stresses, ``Ds`` (3x3)
+    d out / d s.  Returns (kind, plastic shear strain increment): kind 0 elastic,
+    1 plane, 2 edge, 3 apex, +10 if the tension cut-off was active."""
+    sr = s.copy()
+    DR = np.eye(3)
+    kind = 0
+    # Rankine cut-off: principal stresses above T are set to T with the elastic coupling
+    if s[0] > T:
+        k = 1
+        while k < 3 and s[k] > T:
+            k += 1
+        # D_AA dg = s_A - T for the k largest; the others s_o - D_oA dg
+        # (2 mu I + lam 1 1^T)^-1 = (I - lam / (2 mu + k lam) 1 1^T) / (2 mu)  (Sherman-Morrison)
+        Ainv = np.empty((k, k))
+        for i in range(k):
+            for j in range(k):
+                Ainv[i, j] = ((1.0 if i == j else 0.0) - lam / (2.0 * mu + k * lam)) / (2.0 * mu)
+        dg = np.zeros(k)
+        for i in range(k):
+            for j in range(k):
+                dg[i] += Ainv[i, j] * (s[j] - T)
+        for i in range(3):
+            sub = 0.0
+            for j in range(k):
+                sub += (lam + (2.0 * mu if i == j else 0.0)) * dg[j]
+            sr[i] = s[i] - sub
+        # d sr / d s = I - D_:A Ainv E_A
+        for i in range(3):
+            for m in range(k):
+                v = 0.0
+                for j in range(k):
+                    v += (lam + (2.0 * mu if i == j else 0.0)) * Ainv[j, m]
+                DR[i, m] -= v
+        kind = 10
+    nfa = np.array([1.0 + sphi, 0.0, -(1.0 - sphi)])
+    nga = np.array([1.0 + spsi, 0.0, -(1.0 - spsi)])
+    fa = nfa[0] * sr[0] + nfa[2] * sr[2] - 2.0 * c * cphi
+    scale = abs(sr[0]) + abs(sr[2]) + 2.0 * c * cphi + 1e-300
+    if fa <= 1e-14 * scale:
+        out[:] = sr
+        Ds[:, :] = DR
+        return kind, _shear(s, sr, out, lam, mu, DR, kind)
+    Dga = np.empty(3)
+    _dn(lam, mu, nga, Dga)
+    a = nfa[0] * Dga[0] + nfa[2] * Dga[2]
+    dga = fa / a
+    for i in range(3):
+        out[i] = sr[i] - dga * Dga[i]
+    DM = np.eye(3)
+    if out[0] >= out[1] >= out[2]:
+        for i in range(3):
+            for j in range(3):
+                DM[i, j] -= Dga[i] * nfa[j] / a
+        kind += 1
+    else:
+        # edge: the neighbouring plane (sigma_2 as the largest, or as the smallest)
+        if out[1] > out[0]:
+            nfb = np.array([0.0, 1.0 + sphi, -(1.0 - sphi)])
+            ngb = np.array([0.0, 1.0 + spsi, -(1.0 - spsi)])
+        else:
+            nfb = np.array([1.0 + sphi, -(1.0 - sphi), 0.0])
+            ngb = np.array([1.0 + spsi, -(1.0 - spsi), 0.0])
+        Dgb = np.empty(3)
+        _dn(lam, mu, ngb, Dgb)
+        fb = nfb[0] * sr[0] + nfb[1] * sr[1] + nfb[2] * sr[2] - 2.0 * c * cphi
+        A11 = nfa[0] * Dga[0] + nfa[1] * Dga[1] + nfa[2] * Dga[2]
+        A12 = nfa[0] * Dgb[0] + nfa[1] * Dgb[1] + nfa[2] * Dgb[2]
+        A21 = nfb[0] * Dga[0] + nfb[1] * Dga[1] + nfb[2] * Dga[2]
+        A22 = nfb[0] * Dgb[0] + nfb[1] * Dgb[1] + nfb[2] * Dgb[2]
+        det = A11 * A22 - A12 * A21
+        i11, i12, i21, i22 = A22 / det, -A12 / det, -A21 / det, A11 / det
+        g1 = i11 * fa + i12 * fb
+        g2 = i21 * fa + i22 * fb
+        for i in range(3):
+            out[i] = sr[i] - g1 * Dga[i] - g2 * Dgb[i]
+        apex = g1 < 0.0 or g2 < 0.0
+        if sphi > 0.0 and out[0] > c * cphi / sphi * (1.0 + 1e-12) + 1e-12:
+            apex = True
+        if not apex:
+            for i in range(3):
+                for j in range(3):
+                    DM[i, j] -= (Dga[i] * (i11 * nfa[j] + i12 * nfb[j])
+                                 + Dgb[i] * (i21 * nfa[j] + i22 * nfb[j]))
+            kind += 2
+        else:  # the apex: sigma = c cot(phi) I, fixed
+            p = c * cphi / sphi if sphi > 0.0 else 0.0
+            for i in range(3):
+                out[i] = p
+                for j in range(3):
+                    DM[i, j] = 0.0
+            kind += 3
+    for i in range(3):
+        for j in range(3):
+            v = 0.0
+            for m in range(3):
+                v += DM[i, m] * DR[m, j]
+            Ds[i, j] = v
+    return kind, _shear(s, sr, out, lam, mu, DR, kind)
+
+
+@nb.njit(cache=True, inline="always")
+def _shear(s, sr, out, lam, mu, DR, kind):
+    """Plastic (engineering) shear strain of the step: max - min of the principal plastic
+    strain increment D^-1 (s - out)."""
+    if kind == 0:
+        return 0.0
+    K3 = 3.0 * lam + 2.0 * mu
+    ds = np.empty(3)
+    for i in range(3):
+        ds[i] = s[i] - out[i]
+    tr = ds[0] + ds[1] + ds[2]
+    e = np.empty(3)
+    for i in range(3):  # D^-1 ds = (ds - lam / (3 lam + 2 mu) tr ds) / (2 mu)
+        e[i] = (ds[i] - lam / K3 * tr) / (2.0 * mu)
+    return max(e[0], e[1], e[2]) - min(e[0], e[1], e[2])
+
+
+# --------------------------------------------------------- the plane-strain return
+W = np.array([1.0, 1.0, 1.0, 2.0])  # double-contraction weights of (xx, yy, zz, xy)
+
+
+@nb.njit(cache=True)
+def mc_return(sxx, syy, szz, sxy, lam, mu, c, sphi, cphi, spsi, T, out, M):
+    """Return of the trial stress (xx, yy, zz, xy) into ``out``; ``M`` (4x4) d out / d
+    trial on components (xx, yy, zz, xy).  Returns (kind, plastic shear increment)."""
+    m = 0.5 * (sxx + syy)
+    d = 0.5 * (sxx - syy)
+    r = math.sqrt(d * d + sxy * sxy)
+    if r > 0.0:
+        c2, s2 = d / r, sxy / r
+    else:
+        c2, s2 = 1.0, 0.0
+    # eigenprojections (xx, yy, zz, xy) of the major (a) and minor (b) in-plane stress
+    Ea = np.array([0.5 * (1.0 + c2), 0.5 * (1.0 - c2), 0.0, 0.5 * s2])
+    Eb = np.array([0.5 * (1.0 - c2), 0.5 * (1.0 + c2), 0.0, -0.5 * s2])
+    Ez = np.array([0.0, 0.0, 1.0, 0.0])
+    p = np.array([m + r, m - r, szz])
+    order = np.argsort(-p, kind="mergesort")
+    s = p[order]
+    sout = np.empty(3)
+    Ds = np.empty((3, 3))
+    kind, dxi = principal_return(s, lam, mu, c, sphi, cphi, spsi, T, sout, Ds)
+    pout = np.empty(3)
+    Dp = np.empty((3, 3))
+    for i in range(3):
+        pout[order[i]] = sout[i]
+        for j in range(3):
+            Dp[order[i], order[j]] = Ds[i, j]
+    E = (Ea, Eb, Ez)
+    for k in range(4):
+        out[k] = pout[0] * Ea[k] + pout[1] * Eb[k] + pout[2] * Ez[k]
+    for i in range(4):
+        for j in range(4):
+            v = 0.0
+            for a in range(3):
+                for b in range(3):
+                    v += Dp[a, b] * E[a][i] * E[b][j] * W[j]
+            M[i, j] = v
+    # in-plane spin: (s'_a - s'_b)/(s_a - s_b) (I_s - Ea x Ea - Eb x Eb), its limit at a
+    # double root being d s'_a/d s_a - d s'_a/d s_b
+    if p[0] - p[1] > 1e-12 * (abs(p[0]) + abs(p[1]) + 1e-300):
+        coef = (pout[0] - pout[1]) / (p[0] - p[1])
+    else:
+        coef = Dp[0, 0] - Dp[0, 1]
+    for i in (0, 1, 3):
+        for j in (0, 1, 3):
+            v = (1.0 if i == j else 0.0) - (Ea[i] * Ea[j] + Eb[i] * Eb[j]) * W[j]
+            M[i, j] += coef * v
+    return kind, dxi
+
+
+# -------------------------------------------------------------------- updates
+@nb.njit(cache=True)
+def _update(L, dt, lame, prm, F, stress, szz, xi):
+    """Explicit: F, Jaumann-rate elastic trial stress and the return, in place."""
+    Fn = np.empty(4)
+    out = np.empty(4)
+    M = np.empty((4, 4))
+    for p in range(stress.shape[0]):
+        update_f_row(L, dt, F, p, 2, Fn)
+        q = row(lame, p)
+        lam, mu = lame[q, 0], lame[q, 1]
+        q = row(prm, p)
+        d00, d11 = L[p, 0], L[p, 3]
+        d01 = 0.5 * (L[p, 1] + L[p, 2])
+        w = 0.5 * (L[p, 1] - L[p, 2])
+        tr = d00 + d11
+        a, c, b = stress[p, 0], stress[p, 1], stress[p, 3]
+        # Jaumann: W sigma - sigma W = [[2 w c, w (b - a)], [w (b - a), -2 w c]]
+        na = a + dt * (lam * tr + 2.0 * mu * d00 + 2.0 * w * c)
+        nb_ = b + dt * (lam * tr + 2.0 * mu * d11 - 2.0 * w * c)
+        nc = c + dt * (2.0 * mu * d01 + w * (b - a))
+        nz = szz[p, 0] + dt * lam * tr
+        _, dxi = mc_return(na, nb_, nz, nc, lam, mu, prm[q, 0], prm[q, 1], prm[q, 2],
+                           prm[q, 3], prm[q, 4], out, M)
+        stress[p, 0], stress[p, 3], szz[p, 0] = out[0], out[1], out[2]
+        stress[p, 1] = stress[p, 2] = out[3]
+        xi[p, 0] += dxi
+
+
+@nb.njit(cache=True)
+def _trial_implicit(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, xi, tangent):
+    """Small-strain trial sigma^n + C : sym(H), the return, and the consistent tangent
+    d sigma / d H (n, 16) = M C_H."""
+    out = np.empty(4)
+    M = np.empty((4, 4))
+    CH = np.zeros((4, 4))  # d trial (xx, yy, zz, xy) / d H (00, 01, 10, 11)
+    for p in range(H.shape[0]):
+        q = row(lame, p)
+        lam, mu = lame[q, 0], lame[q, 1]
+        q = row(prm, p)
+        tr = H[p, 0] + H[p, 3]
+        a = stress_n[p, 0] + lam * tr + 2.0 * mu * H[p, 0]
+        b = stress_n[p, 3] + lam * tr + 2.0 * mu * H[p, 3]
+        z = szz_n[p, 0] + lam * tr
+        c = stress_n[p, 1] + mu * (H[p, 1] + H[p, 2])
+        _, dxi = mc_return(a, b, z, c, lam, mu, prm[q, 0], prm[q, 1], prm[q, 2], prm[q, 3],
+                           prm[q, 4], out, M)
+        stress[p, 0], stress[p, 3], szz[p, 0] = out[0], out[1], out[2]
+        stress[p, 1] = stress[p, 2] = out[3]
+        xi[p, 0] = xi_n[p, 0] + dxi
+        CH[0, 0], CH[0, 3] = lam + 2.0 * mu, lam
+        CH[1, 0], CH[1, 3] = lam, lam + 2.0 * mu
+        CH[2, 0], CH[2, 3] = lam, lam
+        CH[3, 1], CH[3, 2] = mu, mu
+        for rr, comp in ((0, 0), (1, 3), (2, 3), (3, 1)):  # sigma_00, 01, 10, 11
+            for j in range(4):
+                v = 0.0
+                for k in range(4):
+                    v += M[comp, k] * CH[k, j]
+                tangent[p, rr * 4 + j] = v
+
+
+class MohrCoulomb(ElasticBase):
+    name = "mohr_coulomb"
+    filtered_state = ("F",)
+    small_strain = True  # the implicit internal force uses sigma itself
+    profile_parameters = ("E", "nu", "density", "mc_c", "mc_phi", "mc_psi", "mc_tension")
+
+    def __init__(self, reader, dim, given=None):
+        super().__init__(reader, dim, given)
+        if dim != 2:
+            raise UserError("option -mpm_material: value 'mohr_coulomb' is not allowed with "
+                            "-mpm_dim 1; the Mohr-Coulomb model is plane strain (2D)")
+        reader.declare(*OPTIONS)
+        self.c = reader.get("mpm_mc_c")
+        self.phi = reader.get("mpm_mc_phi")
+        self.psi = reader.get("mpm_mc_psi")
+        self.tension = reader.get("mpm_mc_tension")
+        if self.psi > self.phi:
+            raise UserError(f"option -mpm_mc_psi: value {self.psi:g} is not allowed; the "
+                            f"dilatancy angle must not exceed -mpm_mc_phi {self.phi:g}")
+
+    def _row(self):
+        phi, psi = math.radians(self.phi), math.radians(self.psi)
+        T = self.tension if self.tension >= 0 else NO_CUTOFF
+        return np.array([[self.c, math.sin(phi), math.cos(phi), math.sin(psi), T]])
+
+    def own_fields(self):
+        out = [("stress_zz", 1, REAL), ("plastic_shear_strain", 1, REAL)]
+        if self.profiled - {"E", "nu", "density"}:
+            out.append(("mc_params", 5, REAL))
+        return out
+
+    def set_own_profiles(self, rows, values):
+        if not self.profiled - {"E", "nu", "density"}:
+            return
+        n = rows.local_size
+        base = self._row()[0]
+        c = values.get("mc_c", np.full(n, self.c))
+        phi = np.radians(values.get("mc_phi", np.full(n, self.phi)))
+        psi = np.radians(values.get("mc_psi", np.full(n, self.psi)))
+        T = values.get("mc_tension", np.full(n, base[4]))
+        if np.any(psi > phi + 1e-15):
+            raise UserError("option -body_..._profile_mc_psi: the dilatancy angle exceeds "
+                            "the friction angle somewhere along the profile")
+        with rows.access("mc_params") as prm:
+            prm[:, 0], prm[:, 1], prm[:, 2] = c, np.sin(phi), np.cos(phi)
+            prm[:, 3], prm[:, 4] = np.sin(psi), T
+
+    def parameters(self, rows):
+        if self.profiled - {"E", "nu", "density"}:
+            return rows.access("mc_params")
+        return _constant(self._row())
+
+    def initialize(self, particles):
+        """Start unstressed (a scene installs K0 or gravity-loads)."""
+
+    def update(self, particles, L, dt):
+        if L is None:
+            return
+        with particles.access("F", "stress", "stress_zz", "plastic_shear_strain") as (
+                F, s, szz, xi), self.lame(particles) as lame, self.parameters(particles) as prm:
+            _update(L, dt, lame, prm, F, s, szz, xi)
+
+    def strain_energy(self, particles) -> float:
+        from petscmpm.materials.tresca import _energy
+
+        with particles.access("vol0", "stress", "stress_zz") as (v0, s, szz), \
+                self.lame(particles) as lame:
+            return _energy(v0, s, szz, lame)
+
+    # ------------------------------------------------------------- implicit
+    def trial(self, particles, H, state):
+        n = H.shape[0]
+        if state.get("mc_n") != n:
+            state.update(mc_n=n, szz=np.zeros((n, 1)), xi=np.zeros((n, 1)),
+                         tangent=np.zeros((n, 16)))
+        from petscmpm.materials import implicit_kernels as ik
+
+        with particles.access("F", "stress", "stress_zz", "plastic_shear_strain") as (
+                F, s, szz, xi):
+            ik.trial_kinematics(H, F, state["F"])
+            with self.lame(particles) as lame, self.parameters(particles) as prm:
+                _trial_implicit(H, lame, prm, s, szz, xi, state["stress"], state["szz"],
+                                state["xi"], state["tangent"])
+
+    def tangent(self, particles, H, state, out):
+        out[:] = state["tangent"]
+
+    def commit(self, particles, state):
+        with particles.access("F", "stress", "stress_zz", "plastic_shear_strain") as (
+                F, s, szz, xi):
+            F[:] = state["F"]
+            s[:] = state["stress"]
+            szz[:] = state["szz"]
+            xi[:] = state["xi"]
+
+    def describe(self) -> dict:
+        d = super().describe()
+        d.update({"c": self.c, "phi": self.phi, "psi": self.psi,
+                  "tension": self.tension if self.tension >= 0 else None})
+        return d
