@@ -13,6 +13,7 @@ def declare_all(reader):
     from dataclasses import replace
 
     from petscmpm.bodies import body_options
+    from petscmpm.element import OPTIONS as ELEMENT_OPTIONS
     from petscmpm.imls import OPTIONS as IMLS_OPTIONS
     from petscmpm.materials.base import ELASTIC_OPTIONS
     from petscmpm.nullspace import OPTIONS as FILTER_OPTIONS
@@ -22,7 +23,7 @@ def declare_all(reader):
 
     registry = Registry()
     reader.declare(*core_options(registry))
-    reader.declare(*ELASTIC_OPTIONS, *FILTER_OPTIONS, *IMLS_OPTIONS)
+    reader.declare(*ELASTIC_OPTIONS, *FILTER_OPTIONS, *IMLS_OPTIONS, *ELEMENT_OPTIONS)
     # the scene's per-body and per-region templates (NAME: a body or region name)
     reader.declare(*body_options("body_NAME_", 2, registry.names("materials")))
     reader.declare(

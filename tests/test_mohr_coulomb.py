@@ -159,3 +159,34 @@ def test_bad_mohr_coulomb_parameters_are_one_line(extra, expect):
     except UserError as exc:
         msg = str(exc)
     assert all_true(expect in msg and "\n" not in msg), msg
+
+
+def test_implicit_newton_converges_quadratically_on_a_yielding_cut():
+    # Claim: with the consistent tangent, Newton converges quadratically on Mohr-Coulomb
+    # load steps with plastic points (a vertical cut, c = 4 kPa, phi = 20 deg, gravity in 4
+    # quasi-static load steps, GMRES: the non-associated tangent is not symmetric): the
+    # rate p_k = log(r_{k+1}/r_k) / log(r_k/r_{k-1}) of the last iterations above the
+    # round-off floor (1e-12 r_0; KSP rtol 1e-13) is >= 1.8 (measured 1.88 and 3.8).
+    from mpmtest import read_opts_file, run_case
+
+    o = read_opts_file("scene_vertical_cut.opts")
+    for k in ("body_clay_tresca_su", "scene_gravity_ramp", "mpm_damping", "mpm_cfl",
+              "mpm_monitor"):
+        o.pop(k)
+    o.update({"body_clay_material": "mohr_coulomb", "body_clay_mc_c": 4000,
+              "body_clay_mc_phi": 20, "mpm_stepper": "implicit",
+              "mpm_implicit_mode": "quasistatic", "mpm_load_steps": 4, "mpm_final_time": 1,
+              "ksp_type": "gmres", "ksp_gmres_restart": 200, "pc_type": "gamg",
+              "ksp_rtol": 1e-13, "snes_rtol": 1e-12, "snes_atol": 1e-7,
+              "scene_domain": "0,0,3,1.25", "mpm_h": 0.125})
+    sim = run_case(o)
+    rates = []
+    for h in sim.stepper.history:
+        r = np.array(h["residuals"])
+        r = r[r >= 1e-12 * r[0]]
+        if h["newton"] >= 4 and r.size >= 3:
+            rates.append(float(np.log(r[-1] / r[-2]) / np.log(r[-2] / r[-3])))
+    with sim.particles.access("plastic_shear_strain") as xi:
+        plastic = int((xi > 0).sum())
+    plastic = sum(__import__("mpmtest").COMM.allgather(plastic))
+    assert all_true(len(rates) >= 2 and min(rates) >= 1.8 and plastic > 0), rates
