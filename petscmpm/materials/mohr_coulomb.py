@@ -180,12 +180,24 @@ W = np.array([1.0, 1.0, 1.0, 2.0])  # double-contraction weights of (xx, yy, zz,
 
 
 @nb.njit(cache=True)
-def mc_return(sxx, syy, szz, sxy, lam, mu, c, sphi, cphi, spsi, T, out, M):
+def mc_return(sxx, syy, szz, sxy, lam, mu, c, sphi, cphi, spsi, T, out, M, want_M=True):
     """Return of the trial stress (xx, yy, zz, xy) into ``out``; ``M`` (4x4) d out / d
-    trial on components (xx, yy, zz, xy).  Returns (kind, plastic shear increment)."""
+    trial on components (xx, yy, zz, xy), formed only if ``want_M``.  Returns (kind,
+    plastic shear increment)."""
     m = 0.5 * (sxx + syy)
     d = 0.5 * (sxx - syy)
     r = math.sqrt(d * d + sxy * sxy)
+    # elastic fast path: no allocation, no eigenprojections (most points of a run)
+    smax = max(m + r, szz)
+    smin = min(m - r, szz)
+    f = (smax - smin) + (smax + smin) * sphi - 2.0 * c * cphi
+    if smax <= T and f <= 1e-14 * (abs(smax) + abs(smin) + 2.0 * c * cphi + 1e-300):
+        out[0], out[1], out[2], out[3] = sxx, syy, szz, sxy
+        if want_M:
+            for i in range(4):
+                for j in range(4):
+                    M[i, j] = 1.0 if i == j else 0.0
+        return 0, 0.0
     if r > 0.0:
         c2, s2 = d / r, sxy / r
     else:
@@ -209,6 +221,8 @@ def mc_return(sxx, syy, szz, sxy, lam, mu, c, sphi, cphi, spsi, T, out, M):
     E = (Ea, Eb, Ez)
     for k in range(4):
         out[k] = pout[0] * Ea[k] + pout[1] * Eb[k] + pout[2] * Ez[k]
+    if not want_M:
+        return kind, dxi
     for i in range(4):
         for j in range(4):
             v = 0.0
@@ -252,7 +266,7 @@ def _update(L, dt, lame, prm, F, stress, szz, xi):
         nc = c + dt * (2.0 * mu * d01 + w * (b - a))
         nz = szz[p, 0] + dt * lam * tr
         _, dxi = mc_return(na, nb_, nz, nc, lam, mu, prm[q, 0], prm[q, 1], prm[q, 2],
-                           prm[q, 3], prm[q, 4], out, M)
+                           prm[q, 3], prm[q, 4], out, M, False)
         stress[p, 0], stress[p, 3], szz[p, 0] = out[0], out[1], out[2]
         stress[p, 1] = stress[p, 2] = out[3]
         xi[p, 0] += dxi
