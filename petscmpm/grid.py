@@ -62,6 +62,7 @@ class Grid:
             stride *= self._proc_sizes[d]
         self.bcs = dict(bcs)
         self.bc_mask = self._bc_mask()
+        self.face_mask = self.bc_mask.copy()  # the faces' share (regions add to it)
         # prescribed nodal velocity on constrained components (region BCs; 0 = fixed)
         self.bc_velocity = np.zeros_like(self.bc_mask)
 

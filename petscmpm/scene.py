@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from petscmpm import bodies as bodies_mod
+from petscmpm import regions
 from petscmpm.case import Case
 from petscmpm.errors import UserError
 from petscmpm.options import Option
@@ -33,6 +34,8 @@ OPTIONS = (
            "are removed at -scene_excavation_time"),
     Option("scene_excavation_time", "real", -1.0, "scene: time of the excavation [s] "
            "(default: the start of the stage whose options set it)"),
+    Option("scene_reaction_file", "string", "", "scene: CSV of time, displacement and "
+           "reaction force of every region boundary condition per step"),
     Option("scene_gravity_ramp", "real", 0.0, "scene: explicit runs ramp gravity up "
            "linearly over this time [s] (0 = at once; the implicit stepper ramps over "
            "-mpm_load_steps)", minimum=0.0),
@@ -63,9 +66,9 @@ class Scene(Case):
         for b in self.bodies:  # total-form models carry an initial stress (K0, stages)
             b.material.prestress = True
         self.initial_stress = reader.get("scene_initial_stress")
-        from petscmpm import regions
-
         self.region_bcs = regions.read_region_bcs(reader, dim)
+        self.reaction_file = reader.get("scene_reaction_file") if self.region_bcs else ""
+        self._moving = any(bc.moving for bc in self.region_bcs)
         from petscmpm.excavation import Excavation
 
         self.excavation = Excavation.read(reader, dim, self.lo, self.hi)
@@ -104,10 +107,13 @@ class Scene(Case):
             from petscmpm.initial_stress import k0_stress
 
             k0_stress(sim, self.bodies)
-        from petscmpm import regions
-
-        regions.apply(sim, self.region_bcs)
+        regions.apply(sim, self.region_bcs, sim.time)
         self.excavation.maybe_apply(sim, sim.time)
+        if self.reaction_file and sim.mpi.rank == 0 and not sim.continuing:
+            with open(self.reaction_file, "w") as fh:
+                fh.write(",".join(["step", "time"] + [
+                    f"{bc.name}_{q}_{c}" for bc in self.region_bcs for q in ("u", "R")
+                    for c in "xy"[: self.dim]]) + "\n")
 
     def adopt(self, sim, missing):
         """Profiles held in fields the restored state lacked are applied again."""
@@ -115,13 +121,32 @@ class Scene(Case):
 
     def before_step(self, sim, time):
         self.excavation.maybe_apply(sim, time)
+        if self._moving:  # a moving region's nodes are found again where it now is
+            regions.apply(sim, self.region_bcs, time)
         if self.gravity_ramp > 0:  # g(t) = g min(t / T_ramp, 1) at the step's start
             if self._gravity0 is None:
                 self._gravity0 = sim.assembly.gravity.copy()
             sim.assembly.gravity = self._gravity0 * min(time / self.gravity_ramp, 1.0)
 
+    def after_step(self, sim, time):
+        if not self.region_bcs:
+            return
+        regions.reactions(sim, self.region_bcs)
+        if self.reaction_file and sim.mpi.rank == 0:
+            vals = [sim.step_count, time]
+            for bc in self.region_bcs:
+                u = bc.shift() * (time - sim.run_state.get(f"region_{bc.name}_t0", 0.0)) \
+                    if bc.moving else np.zeros(self.dim)
+                vals += [*u, *bc.reaction]
+            with open(self.reaction_file, "a") as fh:
+                fh.write(",".join(repr(float(v)) for v in vals) + "\n")
+
     def summary(self, sim):
         out = {"bodies": bodies_mod.body_summary(sim, self.bodies)}
+        if self.region_bcs:
+            out["regions"] = {bc.name: {"reaction": bc.reaction.tolist(), "displacement": (
+                bc.shift() * (sim.time - sim.run_state.get(f"region_{bc.name}_t0", 0.0))
+                if bc.moving else np.zeros(self.dim)).tolist()} for bc in self.region_bcs}
         if self.excavation.region is not None:
             out["excavation"] = self.excavation.summary()
         return out

@@ -404,6 +404,7 @@ class ExplicitStepper:
 
         with timer("Grid update"):
             sim.assembly.residual(g, None, self.resid)
+            self.node_forces = self.resid  # f_int + f_ext on owned nodes (reactions)
             out = self.out_glob.getArray().reshape(-1, self.ncol * dim)
             self.external_work += self.grid_update(sim, g, dt, out)
             grid.dm_with_dof(self.ncol * dim).globalToLocal(self.out_glob, self.out_loc)

@@ -110,6 +110,9 @@ class _ReferenceView:
     def flagged_id(self, local_index):
         return self.particles.flagged_id(local_index)
 
+    def body_range(self, b):
+        return self.particles.body_range(b)
+
     @contextlib.contextmanager
     def access(self, *names):
         real = [n for n in names if n != "F"]

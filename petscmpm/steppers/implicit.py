@@ -270,6 +270,8 @@ class ImplicitStepper:
         g = sim.assembly.assemble(sim.particles, sim.cache, stress=self.state["P"],
                                   mode=transfer.FORCES, F=self._volume_F())
         out = Fv.getArray().reshape(-1, self.dim)
+        o = sim.assembly.o_fint  # f_int + f_ext at this iterate (reactions after the solve)
+        self.node_forces = g[:, o:o + self.dim] + g[:, o + self.dim:o + 2 * self.dim]
         assemble_residual(g, sim.assembly.o_fint, self.dim, self.mass, self.free,
                           self._du_owned, X.getArray(readonly=True).reshape(-1, self.dim),
                           self.du_bc, self.a_coef, self.a_off, out)
