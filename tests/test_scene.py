@@ -221,7 +221,10 @@ def test_two_materials_stress_jumps_across_the_interface():
         k0 = np.where(y < 0.5, 0.25, 0.4 / 0.6)
         dv = float(np.max(np.abs(s[:, 3] + q)) / q)
         dk = float(np.max(np.abs(s[:, 0] / s[:, 3] - k0)))
-        assert all_true(q > 1e4 and dv < 1e-8 and dk < 1e-8), (h, q, dv, dk)
+        # the region's reaction is the resultant of sigma_yy over the top, -q * 0.25 m
+        ry = sim.summary["regions"]["top"]["reaction"][1]
+        dr = abs(ry + 0.25 * q) / (0.25 * q)
+        assert all_true(q > 1e4 and dv < 1e-8 and dk < 1e-8 and dr < 1e-8), (h, q, dv, dk, dr)
 
 
 def test_excavation_removes_exactly_the_particles_inside():
@@ -400,3 +403,23 @@ def test_bad_scene_on_two_ranks_is_one_line_without_traceback():
         lines = [ln for ln in (out + err).splitlines() if "error" in ln.lower()]
         ok = rc == 1 and len(lines) == 1 and expect in lines[0] and "Traceback" not in out + err
         assert all_true(ok), (extra, rc, out[-1500:], err[-1500:])
+
+
+def test_moving_region_carries_a_block_rigidly():
+    # Claim: a region BC that moves with its prescribed velocity keeps constraining the
+    # nodes under the block it carries: every particle ends displaced by v T (FLIP on a
+    # uniform grid velocity: exact to round-off, 1e-12 of the displacement), and the summary
+    # reports the region's displacement v T.
+    opts = _scene("box:0.5,0.5,1.5,1.5", {"scene_domain": "0,0,4,2",
+                                          # one cell beyond the block: every node
+                                          # with mass is constrained
+                                          "scene_bc_carrier_region": "box:0.25,0.25,1.75,1.75",
+                                          "scene_bc_carrier_kind": "velocity:0.5,0",
+                                          "scene_bc_carrier_moving": "true",
+                                          "mpm_dt": 1e-3, "mpm_final_time": 1.0})
+    sim = run_case(opts)
+    f = _gather(sim, ["x", "X0"])
+    u = f["x"] - f["X0"]
+    ok = np.max(np.abs(u[:, 0] - 0.5)) < 1e-12 * 0.5 and np.max(np.abs(u[:, 1])) < 1e-12
+    disp = sim.summary["regions"]["carrier"]["displacement"]
+    assert all_true(ok and abs(disp[0] - 0.5) < 1e-12), (np.abs(u[:, 0] - 0.5).max(), disp)
