@@ -286,46 +286,70 @@ class Simulation:
         self._write_output()
         self._energy_row(open_file=not self.restarted)
         loop_start = None
-        while self.time < self.final_time * (1 - 1e-14) and self.step_count < self.max_steps:
-            if self.step_count == self.run_start[1] + 1:  # the first step compiled the JIT
-                self.mpi.Barrier()
-                loop_start = (wallclock.perf_counter(), self.step_count)
-                self.timers.counting = True
-            self.case.before_step(self, self.time)
-            dt = self.stepper.next_dt(self, self.final_time - self.time)
-            self.case.body_force(self, self.time)
-            self.stepper.step(self, dt, self.step_count, self.time)
-            self.time += dt
-            self.step_count += 1
-            with self.timers("Migration"):
-                self.particles.handle_outside(self.grid, self.outside, self.step_count,
-                                              self.time)
-                self.migrated += self.particles.migrate(self.grid)
-            self.case.after_step(self, self.time)
-            if self.energy_every and self.step_count % self.energy_every == 0:
-                self._energy_row()
-            if self.monitor_every and self.step_count % self.monitor_every == 0:
-                e = self.energies()
-                self._print(f"step {self.step_count:7d}  t {self.time:.6e}  dt {dt:.4e}  "
-                            f"E_kin {e['kinetic']:.6e}  E_strain {e['strain']:.6e}  "
-                            f"W_ext {e['external_work']:.6e}  E_total {e['total']:.6e}")
-            if self.output_interval and self.step_count % self.output_interval == 0:
-                self._write_output()
-            if self.checkpoint_every and self.step_count % self.checkpoint_every == 0:
-                self.write_checkpoint()
+        t_wall0, t_sim0 = wallclock.perf_counter(), self.time
+        try:
+            while self.time < self.final_time * (1 - 1e-14) and self.step_count < self.max_steps:
+                if self.step_count == self.run_start[1] + 1:  # the first step compiled the JIT
+                    self.mpi.Barrier()
+                    loop_start = (wallclock.perf_counter(), self.step_count)
+                    self.timers.counting = True
+                self.case.before_step(self, self.time)
+                dt = self.stepper.next_dt(self, self.final_time - self.time)
+                self.case.body_force(self, self.time)
+                self.stepper.step(self, dt, self.step_count, self.time)
+                self.time += dt
+                self.step_count += 1
+                with self.timers("Migration"):
+                    self.particles.handle_outside(self.grid, self.outside, self.step_count,
+                                                  self.time)
+                    self.migrated += self.particles.migrate(self.grid)
+                self.case.after_step(self, self.time)
+                if self.energy_every and self.step_count % self.energy_every == 0:
+                    self._energy_row()
+                if self.monitor_every and self.step_count % self.monitor_every == 0:
+                    self._progress(dt, t_wall0, t_sim0)
+                if self.output_interval and self.step_count % self.output_interval == 0:
+                    self._write_output()
+                if self.checkpoint_every and self.step_count % self.checkpoint_every == 0:
+                    self.write_checkpoint()
+        except UserError as err:
+            # a run that stops after set-up still leaves its summary (collective: the
+            # errors that stop a run are raised on every rank)
+            self._finish(t0, loop_start, "failed", str(err))
+            raise
+        return self._finish(t0, loop_start, "finished")
+
+    def _progress(self, dt, t_wall0, t_sim0):
+        """The progress line: step, time, share of the final time, wall rate, ETA, energies
+        (E_total = E_kin + E_strain - W_ext: constant in a conservative run)."""
+        e = self.energies()
+        wall = wallclock.perf_counter() - t_wall0
+        rate = (self.time - t_sim0) / wall if wall > 0 else 0.0
+        eta = (self.final_time - self.time) / rate if rate > 0 else float("inf")
+        done = 100.0 * self.time / self.final_time
+        self._print(f"step {self.step_count:7d}  t {self.time:.6e}  ({done:5.1f} %)  dt "
+                    f"{dt:.4e}  rate {rate:.3g} s/s  ETA {_hms(eta)}  E_kin {e['kinetic']:.6e}  "
+                    f"E_strain {e['strain']:.6e}  W_ext {e['external_work']:.6e}  "
+                    f"E_total {e['total']:.6e}")
+
+    def _finish(self, t0, loop_start, status, reason=None):
+        """Final output, checkpoint and the summary (also after a failure)."""
         self.mpi.Barrier()
         t_end = wallclock.perf_counter()
         self.timers.counting = False
-        if not self.output_interval or self.step_count % self.output_interval:
+        # after a failure the state may be non-finite or outside the grid: summary only
+        if status == "finished" and (not self.output_interval
+                                     or self.step_count % self.output_interval):
             self._write_output()
-        if self.checkpoint_stem and (not self.checkpoint_every
-                                     or self.step_count % self.checkpoint_every):
+        if status == "finished" and self.checkpoint_stem and (
+                not self.checkpoint_every or self.step_count % self.checkpoint_every):
             self.write_checkpoint()
         if loop_start is None:
             loop_start = (t0, self.run_start[1])
         loop_steps = self.step_count - loop_start[1]
         loop_time = max(t_end - loop_start[0], 1e-30)
         self.summary = {
+            "status": status,
             "case": self.case_name,
             "ranks": self.comm.getSize(),
             "dim": self.dim,
@@ -350,8 +374,10 @@ class Simulation:
             "energy": self.energies(),
             "momentum": self.momenta(),
         }
+        if reason is not None:
+            self.summary["reason"] = reason
         t_err = wallclock.perf_counter()
-        errors = self.case.errors(self, self.time)
+        errors = self.case.errors(self, self.time) if status == "finished" else None
         if errors is not None:
             self.summary["errors"] = errors
             self.summary["errors_time_s"] = wallclock.perf_counter() - t_err
@@ -359,6 +385,8 @@ class Simulation:
         if self.summary_file and self.mpi.rank == 0:
             with open(self.summary_file, "w") as fh:
                 json.dump(self.summary, fh, indent=2)
+        if status != "finished":
+            return self.summary
         self._print(f"petscmpm: done, {self.step_count} steps to t = {self.time:.6g} s in "
                     f"{self.summary['wall_time_s']:.3f} s "
                     f"({self.summary['particle_steps_per_s']:.3e} particle-steps/s)"
@@ -399,6 +427,14 @@ class Simulation:
         PETSc.Sys.Print(msg, comm=self.comm)
 
     log = _print
+
+
+def _hms(seconds):
+    """h:mm:ss of a duration (or '-' when unknown)."""
+    if not np.isfinite(seconds):
+        return "-"
+    s = int(round(seconds))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
 
 
 def _truncate_csv(path, step, mpi):

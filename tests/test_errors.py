@@ -69,3 +69,30 @@ def test_options_reference_in_docs_is_current():
     with open(os.path.join(ROOT, "docs", "options.md")) as fh:
         on_disk = fh.read()
     assert all_true(on_disk == markdown(declare_all(OptionReader(PETSc.Options()))))
+
+
+def test_a_failed_run_still_writes_its_summary_and_progress_has_an_eta():
+    # Claim: a run that blows up (a particle leaves the grid at a given step) writes its
+    # summary with status 'failed', the reason and the step; a finished run says
+    # 'finished'; the progress line shows the share of the final time done and an ETA.
+    import json
+    import os
+    import tempfile
+
+    from mpmtest import COMM
+
+    d = COMM.bcast(tempfile.mkdtemp() if COMM.rank == 0 else None, root=0)
+    bad = os.path.join(d, "bad.json")
+    rc, out, err = _run(["-mms_amplitude", "0", "-mpm_gravity", "-1000", "-mpm_bc_xmin",
+                         "free", "-mpm_summary", bad], 2)
+    good = os.path.join(d, "good.json")
+    rc2, out2, err2 = _run(["-mpm_summary", good, "-mpm_monitor", "10"], 2)
+    ok = rc == 1 and rc2 == 0 and "%)" in out2 and "ETA" in out2
+    if COMM.rank == 0 and ok:
+        with open(bad) as fh:
+            b = json.load(fh)
+        with open(good) as fh:
+            g = json.load(fh)
+        ok = (b["status"] == "failed" and "left the grid at step" in b["reason"]
+              and b["steps"] > 0 and g["status"] == "finished")
+    assert all_true(COMM.bcast(ok, root=0)), (rc, out[-1500:], err[-800:], out2[-800:])
