@@ -27,9 +27,9 @@ import numba as nb
 import numpy as np
 
 from petscmpm.errors import UserError
-from petscmpm.materials.base import ElasticBase, _constant, row
+from petscmpm.materials.base import row
+from petscmpm.materials.plane_plastic import PlanePlastic
 from petscmpm.options import Option
-from petscmpm.particles import REAL
 from petscmpm.transfer import update_f_row
 
 OPTIONS = (
@@ -305,10 +305,9 @@ def _trial_implicit(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, xi, tangen
                 tangent[p, rr * 4 + j] = v
 
 
-class MohrCoulomb(ElasticBase):
+class MohrCoulomb(PlanePlastic):
     name = "mohr_coulomb"
-    filtered_state = ("F",)
-    small_strain = True  # the implicit internal force uses sigma itself
+    params_field = "mc_params"
     profile_parameters = ("E", "nu", "density", "mc_c", "mc_phi", "mc_psi", "mc_tension")
 
     def __init__(self, reader, dim, given=None):
@@ -330,12 +329,6 @@ class MohrCoulomb(ElasticBase):
         T = self.tension if self.tension >= 0 else NO_CUTOFF
         return np.array([[self.c, math.sin(phi), math.cos(phi), math.sin(psi), T]])
 
-    def own_fields(self):
-        out = [("stress_zz", 1, REAL), ("plastic_shear_strain", 1, REAL)]
-        if self.profiled - {"E", "nu", "density"}:
-            out.append(("mc_params", 5, REAL))
-        return out
-
     def set_own_profiles(self, rows, values):
         if not self.profiled - {"E", "nu", "density"}:
             return
@@ -352,14 +345,6 @@ class MohrCoulomb(ElasticBase):
             prm[:, 0], prm[:, 1], prm[:, 2] = c, np.sin(phi), np.cos(phi)
             prm[:, 3], prm[:, 4] = np.sin(psi), T
 
-    def parameters(self, rows):
-        if self.profiled - {"E", "nu", "density"}:
-            return rows.access("mc_params")
-        return _constant(self._row())
-
-    def initialize(self, particles):
-        """Start unstressed (a scene installs K0 or gravity-loads)."""
-
     def update(self, particles, L, dt):
         if L is None:
             return
@@ -367,38 +352,9 @@ class MohrCoulomb(ElasticBase):
                 F, s, szz, xi), self.lame(particles) as lame, self.parameters(particles) as prm:
             _update(L, dt, lame, prm, F, s, szz, xi)
 
-    def strain_energy(self, particles) -> float:
-        from petscmpm.materials.tresca import _energy
-
-        with particles.access("vol0", "stress", "stress_zz") as (v0, s, szz), \
-                self.lame(particles) as lame:
-            return _energy(v0, s, szz, lame)
-
-    # ------------------------------------------------------------- implicit
-    def trial(self, particles, H, state):
-        n = H.shape[0]
-        if state.get("mc_n") != n:
-            state.update(mc_n=n, szz=np.zeros((n, 1)), xi=np.zeros((n, 1)),
-                         tangent=np.zeros((n, 16)))
-        from petscmpm.materials import implicit_kernels as ik
-
-        with particles.access("F", "stress", "stress_zz", "plastic_shear_strain") as (
-                F, s, szz, xi):
-            ik.trial_kinematics(H, F, state["F"])
-            with self.lame(particles) as lame, self.parameters(particles) as prm:
-                _trial_implicit(H, lame, prm, s, szz, xi, state["stress"], state["szz"],
-                                state["xi"], state["tangent"])
-
-    def tangent(self, particles, H, state, out):
-        out[:] = state["tangent"]
-
-    def commit(self, particles, state):
-        with particles.access("F", "stress", "stress_zz", "plastic_shear_strain") as (
-                F, s, szz, xi):
-            F[:] = state["F"]
-            s[:] = state["stress"]
-            szz[:] = state["szz"]
-            xi[:] = state["xi"]
+    @staticmethod
+    def trial_kernel(*args):
+        _trial_implicit(*args)
 
     def describe(self) -> dict:
         d = super().describe()

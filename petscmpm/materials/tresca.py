@@ -32,7 +32,8 @@ import numba as nb
 import numpy as np
 
 from petscmpm.errors import UserError
-from petscmpm.materials.base import ElasticBase, _constant, row
+from petscmpm.materials.base import row
+from petscmpm.materials.plane_plastic import PlanePlastic
 from petscmpm.options import Option
 from petscmpm.particles import REAL
 from petscmpm.transfer import update_f_row
@@ -140,30 +141,13 @@ def _update(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate):
         stress[p, 2] = sxy
 
 
-@nb.njit(cache=True)
-def _energy(vol0, stress, szz, lame):
-    """Elastic energy sum_p V_p^0 ((1 + nu) sigma:sigma - nu (tr sigma)^2) / (2 E), 3D, with
-    E = mu (3 lambda + 2 mu) / (lambda + mu), nu = lambda / (2 (lambda + mu))."""
-    e = 0.0
-    for p in range(stress.shape[0]):
-        q = row(lame, p)
-        lam, mu = lame[q, 0], lame[q, 1]
-        E = mu * (3.0 * lam + 2.0 * mu) / (lam + mu)
-        nu = lam / (2.0 * (lam + mu))
-        sx, sxy, sy, sz = stress[p, 0], stress[p, 1], stress[p, 3], szz[p, 0]
-        ss = sx * sx + sy * sy + sz * sz + 2.0 * sxy * sxy
-        t = sx + sy + sz
-        e += vol0[p, 0] * ((1.0 + nu) * ss - nu * t * t) / (2.0 * E)
-    return e
-
-
 # per-particle parameter rows of the kernels (-body_NAME_profile_<name>)
 PARAMS = ("tresca_su", "tresca_beta", "tresca_rate_ref", "tresca_sensitivity", "tresca_xi95")
 
 
-class Tresca(ElasticBase):
+class Tresca(PlanePlastic):
     name = "tresca"
-    filtered_state = ("F",)
+    params_field = "tresca_params"
     profile_parameters = ("E", "nu", "density", "tresca_su", "tresca_water_content",
                           "tresca_a", "tresca_b", "tresca_beta", "tresca_rate_ref",
                           "tresca_sensitivity", "tresca_xi95")
@@ -194,11 +178,7 @@ class Tresca(ElasticBase):
                           self.xi95]])
 
     def own_fields(self):
-        out = [("stress_zz", 1, REAL), ("plastic_shear_strain", 1, REAL),
-               ("shear_strain_rate", 1, REAL)]
-        if self.profiled - {"E", "nu", "density"}:
-            out.append(("tresca_params", len(PARAMS), REAL))
-        return out
+        return super().own_fields() + [("shear_strain_rate", 1, REAL)]
 
     def check_profile(self, param, values, option):
         """A profile of a parameter that switches an effect on reads the options that
@@ -239,15 +219,6 @@ class Tresca(ElasticBase):
             for k, p in enumerate(PARAMS):
                 prm[:, k] = col[p]
 
-    def parameters(self, rows):
-        """(m, 5) rows of PARAMS: one per particle if profiled, else one for all."""
-        if self.profiled - {"E", "nu", "density"}:
-            return rows.access("tresca_params")
-        return _constant(self._row())
-
-    def initialize(self, particles):
-        """Start unstressed (the case sets a geostatic state if it has one)."""
-
     def update(self, particles, L, dt):
         if L is None:
             return
@@ -256,14 +227,6 @@ class Tresca(ElasticBase):
                 self.lame(particles) as lame, self.parameters(particles) as prm:
             _update(L, dt, lame, prm, self.rate_modulus, F, s, szz, xi, rate)
 
-    def strain_energy(self, particles) -> float:
-        with particles.access("vol0", "stress", "stress_zz") as (v0, s, szz), \
-                self.lame(particles) as lame:
-            return _energy(v0, s, szz, lame)
-
-    # ------------------------------------------------------------- implicit
-    small_strain = True  # the implicit internal force uses sigma itself (no P_Delta)
-
     def implicit_error(self):
         """Why the implicit stepper cannot use this configuration, or None."""
         if self.beta_max > 0.0:
@@ -271,30 +234,9 @@ class Tresca(ElasticBase):
                     "-mpm_stepper implicit (no strain rate in a quasi-static step); use 0")
         return None
 
-    def trial(self, particles, H, state):
-        n = H.shape[0]
-        if state.get("tresca_n") != n:
-            state.update(tresca_n=n, szz=np.zeros((n, 1)), xi=np.zeros((n, 1)),
-                         tangent=np.zeros((n, 16)))
-        with particles.access("F", "stress", "stress_zz", "plastic_shear_strain") as (
-                F, s, szz, xi):
-            from petscmpm.materials import implicit_kernels as ik
-
-            ik.trial_kinematics(H, F, state["F"])
-            with self.lame(particles) as lame, self.parameters(particles) as prm:
-                _trial_implicit(H, lame, prm, s, szz, xi, state["stress"], state["szz"],
-                                state["xi"], state["tangent"])
-
-    def tangent(self, particles, H, state, out):
-        out[:] = state["tangent"]
-
-    def commit(self, particles, state):
-        with particles.access("F", "stress", "stress_zz", "plastic_shear_strain") as (
-                F, s, szz, xi):
-            F[:] = state["F"]
-            s[:] = state["stress"]
-            szz[:] = state["szz"]
-            xi[:] = state["xi"]
+    @staticmethod
+    def trial_kernel(*args):
+        _trial_implicit(*args)
 
     def describe(self) -> dict:
         d = super().describe()

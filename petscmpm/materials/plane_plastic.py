@@ -1,0 +1,89 @@
+"""What the plane-strain elasto-plastic models (Tresca, Mohr-Coulomb) share: the carried
+out-of-plane stress and accumulated plastic shear strain, a parameter row per particle
+(or one for all), the elastic energy, and the implicit trial / tangent / commit around a
+model's own numba kernel
+
+    trial_kernel(H, lame, params, stress_n, szz_n, xi_n, stress, szz, xi, tangent)
+
+(small strain: trial sigma^n + C : sym(H), the model's return, d sigma / d H in (n, 16)).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from petscmpm.materials import implicit_kernels as ik
+from petscmpm.materials.base import ElasticBase, _constant, row
+from petscmpm.particles import REAL
+
+
+@nb.njit(cache=True)
+def elastic_energy(vol0, stress, szz, lame):
+    """Elastic energy sum_p V_p^0 ((1 + nu) sigma:sigma - nu (tr sigma)^2) / (2 E), 3D, with
+    E = mu (3 lambda + 2 mu) / (lambda + mu), nu = lambda / (2 (lambda + mu))."""
+    e = 0.0
+    for p in range(stress.shape[0]):
+        q = row(lame, p)
+        lam, mu = lame[q, 0], lame[q, 1]
+        E = mu * (3.0 * lam + 2.0 * mu) / (lam + mu)
+        nu = lam / (2.0 * (lam + mu))
+        sx, sxy, sy, sz = stress[p, 0], stress[p, 1], stress[p, 3], szz[p, 0]
+        ss = sx * sx + sy * sy + sz * sz + 2.0 * sxy * sxy
+        t = sx + sy + sz
+        e += vol0[p, 0] * ((1.0 + nu) * ss - nu * t * t) / (2.0 * E)
+    return e
+
+
+class PlanePlastic(ElasticBase):
+    """Base of the plane-strain plastic models; subclasses set ``params_field`` (the name
+    of their per-particle parameter rows), ``_row()`` and ``trial_kernel``."""
+
+    filtered_state = ("F",)
+    small_strain = True  # the implicit internal force uses sigma itself (no P_Delta)
+    params_field = ""
+    elastic_parameters = {"E", "nu", "density"}
+
+    def own_fields(self):
+        out = [("stress_zz", 1, REAL), ("plastic_shear_strain", 1, REAL)]
+        if self.profiled - self.elastic_parameters:
+            out.append((self.params_field, self._row().shape[1], REAL))
+        return out
+
+    def parameters(self, rows):
+        """(m, k) parameter rows: one per particle if profiled, else one for all."""
+        if self.profiled - self.elastic_parameters:
+            return rows.access(self.params_field)
+        return _constant(self._row())
+
+    def initialize(self, particles):
+        """Start unstressed (a scene installs K0 or gravity-loads)."""
+
+    def strain_energy(self, particles) -> float:
+        with particles.access("vol0", "stress", "stress_zz") as (v0, s, szz), \
+                self.lame(particles) as lame:
+            return elastic_energy(v0, s, szz, lame)
+
+    # ------------------------------------------------------------- implicit
+    def trial(self, particles, H, state):
+        n = H.shape[0]
+        if state.get("plastic_n") != n:
+            state.update(plastic_n=n, szz=np.zeros((n, 1)), xi=np.zeros((n, 1)),
+                         tangent=np.zeros((n, 16)))
+        with particles.access("F", "stress", "stress_zz", "plastic_shear_strain") as (
+                F, s, szz, xi):
+            ik.trial_kinematics(H, F, state["F"])
+            with self.lame(particles) as lame, self.parameters(particles) as prm:
+                self.trial_kernel(H, lame, prm, s, szz, xi, state["stress"], state["szz"],
+                                  state["xi"], state["tangent"])
+
+    def tangent(self, particles, H, state, out):
+        out[:] = state["tangent"]
+
+    def commit(self, particles, state):
+        with particles.access("F", "stress", "stress_zz", "plastic_shear_strain") as (
+                F, s, szz, xi):
+            F[:] = state["F"]
+            s[:] = state["stress"]
+            szz[:] = state["szz"]
+            xi[:] = state["xi"]
