@@ -375,7 +375,8 @@ def main(argv=None):
     ap.add_argument("figure", choices=("time-integration", "nullspace", "vortex", "cut",
                                        "slope"))
     ap.add_argument("--ranks", type=int, default=1)
-    ap.add_argument("--out", default="docs/img")
+    ap.add_argument("--out", default="out/img", help="folder of the figures (docs/img to "
+                    "refresh the committed ones)")
     a = ap.parse_args(argv)
     {"time-integration": time_integration, "nullspace": nullspace, "vortex": vortex,
      "cut": cut, "slope": slope}[a.figure](a)
