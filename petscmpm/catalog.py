@@ -33,8 +33,10 @@ def declare_all(reader):
                "elevation, z1,v1,z2,v2,... (z increasing; constant beyond the ends)"),
         Option("scene_bc_NAME_region", "string", "", "scene: region (geometry syntax) of a "
                "boundary condition on the grid nodes inside it"),
-        Option("scene_bc_NAME_kind", "string", "", "scene: fixed|fix_x|fix_y|velocity:vx,vy "
-               "for -scene_bc_NAME_region"))
+        Option("scene_bc_NAME_kind", "string", "", "scene: fixed|fix_x|fix_y|velocity:vx,vy|"
+               "velocity_x:vx|velocity_y:vy for -scene_bc_NAME_region"),
+        Option("scene_bc_NAME_moving", "bool", False, "scene: the region moves with its "
+               "prescribed velocity (a footing's nodes follow its base)"))
     seen = {}  # option name -> [(plugin, Option)]: cases may share a name (-mms_amplitude)
     for kind in ("shapes", "materials", "steppers", "cases"):
         for name in registry.names(kind):
