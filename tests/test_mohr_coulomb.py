@@ -36,6 +36,20 @@ def test_triaxial_compression_fails_on_the_mohr_coulomb_line(phi, c, s3):
     assert all_true(ok), (h[-1, 3:6], s1)
 
 
+def test_softening_ends_on_the_residual_mohr_coulomb_line():
+    # Claim: with linear softening to c_r = 1 kPa, phi_r = 25 deg at xi_r = 0.01, a
+    # triaxial test taken far beyond xi_r ends at sigma_1 = sigma_3 N_phi_r + 2 c_r
+    # sqrt(N_phi_r) = 249.53 kPa to 1e-10 (the residual strength is constant there); the
+    # peak is higher than the residual.
+    h = _element(element_path="triaxial", element_strain=0.1, element_steps=400,
+                 mpm_mc_softening_strain=0.01, mpm_mc_c_residual=1e3, mpm_mc_phi_residual=25)
+    s = math.sin(math.radians(25))
+    N = (1 + s) / (1 - s)
+    s1 = 100e3 * N + 2 * 1e3 * math.sqrt(N)
+    ok = abs(-h[-1, 4] - s1) <= 1e-10 * s1 and -h[:, 4].min() > s1 * 1.1 and h[-1, 9] > 0.01
+    assert all_true(ok), (h[-1, 3:6], s1, -h[:, 4].min())
+
+
 def test_isotropic_extension_returns_to_the_apex_or_the_cut_off():
     # Claim: pulled in all in-plane directions the stress returns to the apex
     # sigma = c cot(phi) I (8660.25 Pa for c = 5 kPa, phi = 30 deg) to round-off; with a
@@ -87,7 +101,8 @@ def test_consistent_tangent_matches_finite_differences_on_plane_edge_and_apex():
     from petscmpm.materials.mohr_coulomb import mc_return
 
     phi = math.radians(30)
-    prm = np.array([[5e3, math.sin(phi), math.cos(phi), 0.0, 1e300]])
+    # the kernels' parameter row: c, sin phi, cos phi, sin psi, T, c_r, phi_r, xi_r, phi
+    prm = np.array([[5e3, math.sin(phi), math.cos(phi), 0.0, 1e300, 5e3, phi, 0.0, phi]])
     lam, mu = 1e7 * 0.3 / (1.3 * 0.4), 1e7 / 2.6
     # trial stresses (xx, xy, xy, yy) and zz; H = 0 (the differences perturb around it)
     cases = {
@@ -103,7 +118,7 @@ def test_consistent_tangent_matches_finite_differences_on_plane_edge_and_apex():
         out, M = np.empty(4), np.empty((4, 4))
         kinds[name], _ = mc_return(s[0] + lam * tr + 2 * mu * H[0], s[3] + lam * tr
                                    + 2 * mu * H[3], z + lam * tr, s[1] + mu * (H[1] + H[2]),
-                                   lam, mu, *prm[0], out, M)
+                                   lam, mu, *prm[0, :5], out, M)
         errs[name] = _tangent_fd(s, z, H, prm)
     ok = kinds == {"plane": 1, "edge (s1 = s2)": 2, "edge (s2 = s3)": 2, "apex": 3}
     assert all_true(ok and max(errs.values()) < 1e-6), (kinds, errs)
@@ -149,6 +164,8 @@ def test_mohr_coulomb_cut_is_rank_independent_with_plastic_points():
     ({"mpm_mc_phi": -5}, "option -mpm_mc_phi: value '-5' is not allowed"),
     ({"mpm_mc_psi": 40}, "the dilatancy angle must not exceed -mpm_mc_phi 30"),
     ({"mpm_mc_c": -1}, "option -mpm_mc_c: value '-1' is not allowed"),
+    ({"mpm_mc_psi": 10, "mpm_mc_softening_strain": 0.1, "mpm_mc_phi_residual": 5},
+     "option -mpm_mc_phi_residual: value 5 is not allowed"),
 ])
 def test_bad_mohr_coulomb_parameters_are_one_line(extra, expect):
     from petscmpm.errors import UserError

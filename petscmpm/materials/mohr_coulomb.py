@@ -8,10 +8,14 @@ in-plane pair and the carried out-of-plane sigma_zz).  Yield surface and plastic
     g = (sigma_1 - sigma_3) + (sigma_1 + sigma_3) sin(psi),
 
 with an optional tension cut-off sigma_1 <= T (Rankine, -mpm_mc_tension; applied first, then
-Mohr-Coulomb on its result).  The return mapping works in principal stresses (isotropic
-elasticity keeps the trial eigenvectors): the main plane, the two edges (sigma_1 = sigma_2 or
-sigma_2 = sigma_3, two planes active) and the apex sigma = c cot(phi) I, each selected by
-the ordering of the returned principal stresses and the sign of the multipliers.  The
+Mohr-Coulomb on its result) and optional linear softening of c and phi from their peak to
+their residual values as the accumulated plastic shear strain xi grows to xi_r, evaluated
+at the xi of the step's start (lagged: the step's return and tangent are those of a
+perfectly plastic model with that strength).  The return mapping works in principal
+stresses (isotropic elasticity keeps the trial eigenvectors): the main plane, the two
+edges (sigma_1 = sigma_2 or sigma_2 = sigma_3, two planes active) and the apex
+sigma = c cot(phi) I, each selected by the ordering of the returned principal stresses and
+the sign of the multipliers.  The
 consistent tangent is that of the return as an isotropic function of the trial stress
 (de Souza Neto et al., appendix A): in principal space dsigma_i/dsigma^tr_j = I - D n_g
 (n_f^T A^-1) per active set, and in plane the spin term (sigma_a - sigma_b)/(sigma^tr_a -
@@ -40,8 +44,16 @@ OPTIONS = (
            "psi = phi is associated flow)", minimum=0.0, maximum=89.9),
     Option("mpm_mc_tension", "real", -1.0, "Mohr-Coulomb: tension cut-off T on the largest "
            "principal stress [Pa] (default: none, the apex c cot phi)", minimum=0.0),
+    Option("mpm_mc_softening_strain", "real", 0.0, "Mohr-Coulomb: accumulated plastic shear "
+           "strain xi_r at which c and phi reach their residual values (linear softening; 0 = "
+           "none)", minimum=0.0),
+    Option("mpm_mc_c_residual", "real", 0.0, "Mohr-Coulomb: residual cohesion [Pa]",
+           minimum=0.0),
+    Option("mpm_mc_phi_residual", "real", 0.0, "Mohr-Coulomb: residual friction angle [deg] "
+           "(>= -mpm_mc_psi)", minimum=0.0, maximum=89.9),
 )
-# per-particle parameter rows of the kernels: [c, sin phi, cos phi, sin psi, T]
+# per-particle parameter rows of the kernels:
+#   [c, sin phi, cos phi, sin psi, T, c_res, phi_res (rad), xi_r, phi (rad)]
 PARAMS = ("mc_c", "mc_phi", "mc_psi", "mc_tension")
 NO_CUTOFF = 1e300
 
@@ -175,6 +187,18 @@ def _shear(s, sr, out, lam, mu, DR, kind):
     return max(e[0], e[1], e[2]) - min(e[0], e[1], e[2])
 
 
+@nb.njit(cache=True, inline="always")
+def strength(prm, q, xi):
+    """(c, sin phi, cos phi) at the accumulated plastic shear strain xi: linear from the
+    peak to the residual values over 0 <= xi <= xi_r, residual beyond (xi_r = 0: peak)."""
+    if prm[q, 7] <= 0.0:
+        return prm[q, 0], prm[q, 1], prm[q, 2]
+    f = max(0.0, 1.0 - xi / prm[q, 7])
+    c = prm[q, 5] + (prm[q, 0] - prm[q, 5]) * f
+    phi = prm[q, 6] + (prm[q, 8] - prm[q, 6]) * f
+    return c, math.sin(phi), math.cos(phi)
+
+
 # --------------------------------------------------------- the plane-strain return
 W = np.array([1.0, 1.0, 1.0, 2.0])  # double-contraction weights of (xx, yy, zz, xy)
 
@@ -265,8 +289,9 @@ def _update(L, dt, lame, prm, F, stress, szz, xi):
         nb_ = b + dt * (lam * tr + 2.0 * mu * d11 - 2.0 * w * c)
         nc = c + dt * (2.0 * mu * d01 + w * (b - a))
         nz = szz[p, 0] + dt * lam * tr
-        _, dxi = mc_return(na, nb_, nz, nc, lam, mu, prm[q, 0], prm[q, 1], prm[q, 2],
-                           prm[q, 3], prm[q, 4], out, M, False)
+        c_, sp, cp = strength(prm, q, xi[p, 0])  # softening lagged: the step's start
+        _, dxi = mc_return(na, nb_, nz, nc, lam, mu, c_, sp, cp, prm[q, 3], prm[q, 4], out,
+                           M, False)
         stress[p, 0], stress[p, 3], szz[p, 0] = out[0], out[1], out[2]
         stress[p, 1] = stress[p, 2] = out[3]
         xi[p, 0] += dxi
@@ -288,7 +313,8 @@ def _trial_implicit(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, xi, tangen
         b = stress_n[p, 3] + lam * tr + 2.0 * mu * H[p, 3]
         z = szz_n[p, 0] + lam * tr
         c = stress_n[p, 1] + mu * (H[p, 1] + H[p, 2])
-        _, dxi = mc_return(a, b, z, c, lam, mu, prm[q, 0], prm[q, 1], prm[q, 2], prm[q, 3],
+        c_, sp, cp = strength(prm, q, xi_n[p, 0])  # lagged softening: the tangent of the
+        _, dxi = mc_return(a, b, z, c, lam, mu, c_, sp, cp, prm[q, 3],  # step's strength
                            prm[q, 4], out, M)
         stress[p, 0], stress[p, 3], szz[p, 0] = out[0], out[1], out[2]
         stress[p, 1] = stress[p, 2] = out[3]
@@ -323,11 +349,20 @@ class MohrCoulomb(PlanePlastic):
         if self.psi > self.phi:
             raise UserError(f"option -mpm_mc_psi: value {self.psi:g} is not allowed; the "
                             f"dilatancy angle must not exceed -mpm_mc_phi {self.phi:g}")
+        self.xi_r = reader.get("mpm_mc_softening_strain")
+        self.c_res, self.phi_res = self.c, self.phi
+        if self.xi_r > 0:
+            self.c_res = reader.get("mpm_mc_c_residual")
+            self.phi_res = reader.get("mpm_mc_phi_residual")
+            if self.psi > self.phi_res:
+                raise UserError(f"option -mpm_mc_phi_residual: value {self.phi_res:g} is not "
+                                f"allowed; it must not fall below -mpm_mc_psi {self.psi:g}")
 
     def _row(self):
         phi, psi = math.radians(self.phi), math.radians(self.psi)
         T = self.tension if self.tension >= 0 else NO_CUTOFF
-        return np.array([[self.c, math.sin(phi), math.cos(phi), math.sin(psi), T]])
+        return np.array([[self.c, math.sin(phi), math.cos(phi), math.sin(psi), T,
+                          self.c_res, math.radians(self.phi_res), self.xi_r, phi]])
 
     def set_own_profiles(self, rows, values):
         if not self.profiled - {"E", "nu", "density"}:
@@ -344,6 +379,7 @@ class MohrCoulomb(PlanePlastic):
         with rows.access("mc_params") as prm:
             prm[:, 0], prm[:, 1], prm[:, 2] = c, np.sin(phi), np.cos(phi)
             prm[:, 3], prm[:, 4] = np.sin(psi), T
+            prm[:, 5], prm[:, 6], prm[:, 7], prm[:, 8] = base[5], base[6], base[7], phi
 
     def update(self, particles, L, dt):
         if L is None:
@@ -360,4 +396,7 @@ class MohrCoulomb(PlanePlastic):
         d = super().describe()
         d.update({"c": self.c, "phi": self.phi, "psi": self.psi,
                   "tension": self.tension if self.tension >= 0 else None})
+        if self.xi_r > 0:
+            d.update({"c_residual": self.c_res, "phi_residual": self.phi_res,
+                      "softening_strain": self.xi_r})
         return d
