@@ -41,3 +41,37 @@ def test_hdf5_and_xdmf_hold_the_particles_and_fields_written():
         ok &= any(t.endswith(f"/particles/{keys[-1]}/stress") for t in items)
         ok &= len(list(tree.iter("Time"))) == 2 * len(keys)
     assert all_true(ok)
+
+
+def test_convert_writes_vtu_files_meshio_reads_back():
+    # Claim: python -m petscmpm.convert turns a 2-rank scene's output into one VTU per
+    # output step (and a .pvd series) that meshio reads with every particle, every field
+    # (tensors with 9 components), the bodies' ids, the grid's nodes on request, and the
+    # XDMF's grid origin and spacing written as plain numbers.
+    import meshio
+
+    from petscmpm.convert import convert
+
+    tmp = COMM.bcast(tempfile.mkdtemp(prefix="petscmpm-cv-") if COMM.rank == 0 else None)
+    stem = os.path.join(tmp, "lay")
+    opts = read_opts_file("scene_layers.opts")
+    opts.update({"mpm_monitor": 0, "mpm_output": stem, "mpm_output_interval": 40,
+                 "mpm_final_time": 0.02})
+    sim = run_case(opts)
+    n = sim.particles.global_size
+    ok = True
+    if COMM.rank == 0:
+        paths = convert(stem + ".xdmf", "vtu", grid=True)
+        parts = [p for p in paths if "_grid_" not in p]
+        with h5py.File(stem + ".h5", "r") as f:
+            ok &= len(parts) == len(f["particles"])
+        m = meshio.read(parts[-1])
+        ok &= m.points.shape == (n, 3) and m.point_data["stress"].shape == (n, 9)
+        ok &= set(np.unique(m.point_data["body"])) == {0.0, 1.0}
+        g = meshio.read([p for p in paths if "_grid_" in p][-1])
+        ok &= g.points.shape == (9 * 33, 3) and abs(g.points[-1, 1] - 2.0) < 1e-12
+        ok &= ET.parse(stem + ".pvd").getroot().tag == "VTKFile"
+        dx = [e.text for e in ET.parse(stem + ".xdmf").iter("DataItem")
+              if e.get("Format") == "XML"]
+        ok &= all("np." not in t for t in dx)
+    assert all_true(ok)

@@ -58,6 +58,9 @@ class OutputWriter:
             with h5py.File(self.h5name, "w") as f:
                 f.attrs["case"] = sim.case_name
                 f.attrs["dim"] = sim.dim
+                f.attrs["grid_lo"] = np.asarray(sim.grid.lo, dtype=float)
+                f.attrs["grid_h"] = float(sim.grid.h)
+                f.attrs["grid_nnodes"] = np.asarray(sim.grid.nnodes, dtype=np.int64)
         sim.mpi.Barrier()
 
     def resume(self, step):
@@ -158,9 +161,9 @@ class OutputWriter:
                 topo = (f'<Topology TopologyType="2DCoRectMesh" Dimensions="{ny} {nx}"/>'
                         '<Geometry GeometryType="ORIGIN_DXDY">'
                         '<DataItem Format="XML" NumberType="Float" Dimensions="2">'
-                        f"{sim.grid.lo[1]!r} {sim.grid.lo[0]!r}</DataItem>"
+                        f"{float(sim.grid.lo[1])!r} {float(sim.grid.lo[0])!r}</DataItem>"
                         '<DataItem Format="XML" NumberType="Float" Dimensions="2">'
-                        f"{sim.grid.h!r} {sim.grid.h!r}</DataItem></Geometry>")
+                        f"{float(sim.grid.h)!r} {float(sim.grid.h)!r}</DataItem></Geometry>")
             else:
                 topo = (f'<Topology TopologyType="Polyvertex" NumberOfElements="{nn}" '
                         'NodesPerElement="1"/><Geometry GeometryType="XYZ">'
