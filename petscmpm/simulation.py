@@ -390,7 +390,8 @@ class Simulation:
         self._print(f"petscmpm: done, {self.step_count} steps to t = {self.time:.6g} s in "
                     f"{self.summary['wall_time_s']:.3f} s "
                     f"({self.summary['particle_steps_per_s']:.3e} particle-steps/s)"
-                    + (f"; errors {errors}" if errors else ""))
+                    + (f"; errors {errors}" if errors else "")
+                    + (f"; output {self.writer.stem}.xdmf" if self.writer else ""))
         return self.summary
 
     def write_checkpoint(self):
