@@ -22,7 +22,7 @@ import numpy as np
 
 from petscmpm import geometry
 from petscmpm.errors import OptionError, UserError
-from petscmpm.options import Option, PrefixedReader, _parse
+from petscmpm.options import Option, PrefixedReader, parse_value
 from petscmpm.particles import lattice_points
 
 NAME_RE = re.compile(r"[a-z][a-z0-9]*$")
@@ -166,7 +166,7 @@ def _read_profiles(reader, pre, material):
                             "not allowed; the elevations z1 < z2 < ... must increase")
         for x in v:  # every value within the parameter's own range (its option's)
             try:
-                _parse(declared, repr(float(x)))
+                parse_value(declared, repr(float(x)))
             except OptionError:
                 raise UserError(f"option -{opt}: value {','.join(f'{x:g}' for x in vals)!r} "
                                 f"is not allowed; {param} {declared.allowed()}") from None

@@ -51,7 +51,7 @@ class Option:
         return f"allowed: {what}" + (f" {rng}" if rng else "")
 
 
-def _parse(opt: Option, raw: str):
+def parse_value(opt: Option, raw: str):
     """Convert the raw string of the options database to ``opt.kind`` or raise."""
     bad = OptionError(opt.name, raw, opt.allowed())
     try:
@@ -124,7 +124,7 @@ class OptionReader:
         if not self.database.hasName(name):
             return opt.default
         raw = self.database.getString(name, "")
-        return _parse(opt, "" if raw is None else raw)
+        return parse_value(opt, "" if raw is None else raw)
 
     def is_set(self, name: str) -> bool:
         self.used.add(name)

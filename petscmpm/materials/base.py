@@ -88,18 +88,17 @@ class ElasticBase:
         n = rows.local_size
         E = values.get("E", np.full(n, self.E))
         nu = values.get("nu", np.full(n, self.nu))
+        lam = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
+        mu = E / (2.0 * (1.0 + nu))
         if "E" in values or "nu" in values:
             with rows.access("lame") as lame:
-                lame[:, 1] = E / (2.0 * (1.0 + nu))
-                lame[:, 0] = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
+                lame[:, 0], lame[:, 1] = lam, mu
         rho = values.get("density")
         if rho is not None:
             with rows.access("mass", "vol0") as (m, v0):
                 m[:, 0] = rho * v0[:, 0]
         else:
             rho = np.full(n, self.density)
-        lam = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
-        mu = E / (2.0 * (1.0 + nu))
         c = np.sqrt((lam + 2.0 * mu) / rho)
         self._c_max = float(rows.comm.tompi4py().allreduce(c.max(initial=0.0), op=_mpi_max()))
         self.set_own_profiles(rows, values)
