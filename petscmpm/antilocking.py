@@ -14,7 +14,8 @@ tr(L_p)/d I, is replaced by
 
 The deviatoric part is unchanged.  A particle's cell is owned by its rank (migration
 keeps them together), so the cell mean needs no communication; the node variant is a
-P2G/G2P round trip.  Explicit steppers (``-mpm_antilocking``).
+P2G/G2P round trip.  ``-mpm_antilocking``: both variants in the explicit steppers, the cell
+variant (B-bar, with its consistent tangent) in the implicit one.
 """
 
 from __future__ import annotations
@@ -130,3 +131,114 @@ class AntiLocking:
         nodal = sim.stepper._ghost_velocity(grid_g, sim, masked=False)
         transfer.interpolate(cache.idx, cache.w, np.ascontiguousarray(nodal[:, :1]), 0, tr)
         set_volumetric(L, tr, dim)
+
+
+# ------------------------------------------------------------------ implicit (B-bar)
+# The implicit stepper smooths its trial gradient the same way: H̄_p = H_p + (t̄_c - tr H_p)/d I
+# with t̄_c = Σ_{q in c} m_q tr H_q / Σ m_q (eq. 58 on the increment: B-bar, Hughes 1980).
+# With T = dP/dH, the consistent tangent of f_ia = Σ_p V_p P_aA(H̄_p) ∂_A w_ip is
+#   K_ia,jb = Σ_p V_p ∂_A w_ip [T'_aAbB ∂_B w_jp + (1/d) Σ_c T_aAcc ḡ_jb(c(p))],
+#   T'_aAbB = T_aAbB - δ_bB (1/d) Σ_c T_aAcc,     ḡ_jb(c) = Σ_{q in c} (m_q/M_c) ∂_b w_jq:
+# the particle's own term with the deviatoric-projected T', plus one outer product per cell
+# (non-symmetric: a GMRES-type KSP).
+
+
+@nb.njit(cache=True)
+def project_tangent(T, dim):
+    """T <- T': the tangent acting on the deviatoric part of H only, in place."""
+    n = T.shape[0]
+    for p in range(n):
+        for a in range(dim):
+            for A in range(dim):
+                s = 0.0
+                for c in range(dim):
+                    s += T[p, ((a * dim + A) * dim + c) * dim + c]
+                for b in range(dim):
+                    T[p, ((a * dim + A) * dim + b) * dim + b] -= s / dim
+
+
+@nb.njit(cache=True)
+def cell_tangent_triplets(order, starts, idx, gw, vol0, F, T0, mass, dim, rows, cols, vals,
+                          q0, count_only):
+    """Triplets of the cell term Σ_c G_c ⊗ ḡ_c (see above) from q0 on; T0 the unprojected
+    tangent, ``order`` the particles sorted by cell, ``starts`` the cell offsets into it.
+    Returns the next free triplet (``count_only``: just that, nothing written)."""
+    nn = idx.shape[1]
+    cap = 64
+    nodes = np.empty(cap, dtype=np.int64)
+    G = np.zeros((cap, 2))
+    Gb = np.zeros((cap, 2))
+    q = q0
+    for c in range(starts.shape[0] - 1):
+        s0, s1 = starts[c], starts[c + 1]
+        if s1 == s0:
+            continue
+        mc = 0.0
+        for k in range(s0, s1):
+            mc += mass[order[k], 0]
+        nloc = 0
+        for k in range(s0, s1):
+            p = order[k]
+            if dim == 1:
+                vol = vol0[p, 0] * F[p, 0]
+            else:
+                vol = vol0[p, 0] * (F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2])
+            om = mass[p, 0] / mc
+            for m in range(nn):
+                node = idx[p, m]
+                j = -1
+                for t in range(nloc):
+                    if nodes[t] == node:
+                        j = t
+                        break
+                if j < 0:
+                    if nloc == cap:
+                        raise ValueError("anti-locking tangent: more than 64 nodes in a cell")
+                    j = nloc
+                    nodes[j] = node
+                    for a in range(dim):
+                        G[j, a] = 0.0
+                        Gb[j, a] = 0.0
+                    nloc += 1
+                for a in range(dim):
+                    Gb[j, a] += om * gw[p, m, a]
+                    for A in range(dim):
+                        tr = 0.0
+                        for cc in range(dim):
+                            tr += T0[p, ((a * dim + A) * dim + cc) * dim + cc]
+                        G[j, a] += vol * gw[p, m, A] * tr / dim
+        if count_only:
+            q += (nloc * dim) ** 2
+            continue
+        for i in range(nloc):
+            for a in range(dim):
+                for j in range(nloc):
+                    for b in range(dim):
+                        rows[q] = nodes[i] * dim + a
+                        cols[q] = nodes[j] * dim + b
+                        vals[q] = G[i, a] * Gb[j, b]
+                        q += 1
+    return q
+
+
+class ImplicitAntiLocking:
+    """The cell variant on the implicit stepper's trial gradient, with its tangent."""
+
+    kind = "cell"
+
+    def __init__(self, grid):
+        self.cells = AntiLocking("cell", grid)
+        self.order = np.zeros(0, dtype=np.int64)
+        self.starts = np.zeros(1, dtype=np.int64)
+
+    def locate(self, sim, x):
+        """Cells of the particles at the positions the step's shapes use."""
+        self.cells.locate(sim, x)
+        cell = self.cells.cell[:x.shape[0]]
+        self.order = np.argsort(cell, kind="stable")
+        self.starts = np.zeros(self.cells.work.shape[0] + 1, dtype=np.int64)
+        np.cumsum(np.bincount(cell, minlength=self.cells.work.shape[0]), out=self.starts[1:])
+
+    def smooth(self, sim, H):
+        with sim.particles.access("mass") as m:
+            cell_mean_volumetric(self.cells.cell[:H.shape[0]], m, H, self.cells.work)

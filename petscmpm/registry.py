@@ -40,7 +40,7 @@ def _builtin(kind: str) -> dict:
             "genalpha": "petscmpm.steppers.explicit:GenAlphaStepper",
             "implicit": "petscmpm.steppers.implicit:ImplicitStepper",
         },
-        "cases": {"scene": "petscmpm.scene:Scene"},
+        "cases": {"scene": "petscmpm.scene:Scene", "footing": "petscmpm.footing:Footing"},
     }[kind]
 
 

@@ -50,6 +50,10 @@ OPTIONS = (
            "(cell) or by its nodal projection (node)", choices=("none", "cell", "node")),
     Option("mpm_damping", "real", 0.0, "mass-proportional damping coefficient zeta [1/s]: "
            "a = R/m - zeta v (dynamic relaxation towards a steady state)", minimum=0.0),
+    Option("mpm_local_damping", "real", 0.0, "local (non-viscous) damping factor alpha of "
+           "Cundall (1987): a = (R - alpha |R| sign v)/m per component; it vanishes in steady "
+           "motion, so a quasi-static plateau carries no viscous drag (FLAC's 0.8)",
+           minimum=0.0, maximum=1.0),
     Option("mpm_genalpha_rho_b", "real", 0.818, "generalized-alpha spectral radius at the "
            "bifurcation limit (1 = no algorithmic damping)", minimum=0.0, maximum=1.0),
     Option("mpm_genalpha_strain", "choice", "displacement", "generalized-alpha strain "
@@ -63,8 +67,9 @@ OPTIONS = (
 
 # ---------------------------------------------------------------- grid kernels
 @nb.njit(cache=True)
-def grid_update_euler(g, o_fext, mask, vbc, resid, dt, mtol, zeta, out):
-    """Symplectic Euler on the grid (seed eq. 9-10): a = R/m, v^{n+1} = v^n + dt a.
+def grid_update_euler(g, o_fext, mask, vbc, resid, dt, mtol, zeta, local, out):
+    """Symplectic Euler on the grid (seed eq. 9-10): a = R/m, v^{n+1} = v^n + dt a, with
+    the damping a -= zeta v (viscous) and a -= local |R| sign(v) / m (Cundall's local).
 
     ``out`` (nodes, 3 dim) = [v^{n+1}, a, v^n], all with the BC mask applied (constrained
     components take the prescribed velocity ``vbc``, zero where fixed).  Returns the work
@@ -77,7 +82,8 @@ def grid_update_euler(g, o_fext, mask, vbc, resid, dt, mtol, zeta, out):
         if m > mtol:
             for a in range(dim):
                 vo = g[i, 1 + a] / m * mask[i, a] + vbc[i, a]
-                acc = (resid[i, a] / m - zeta * vo) * mask[i, a]
+                r = resid[i, a]
+                acc = ((r - local * abs(r) * np.sign(vo)) / m - zeta * vo) * mask[i, a]
                 vn = vo + dt * acc
                 out[i, a] = vn
                 out[i, dim + a] = acc
@@ -90,8 +96,8 @@ def grid_update_euler(g, o_fext, mask, vbc, resid, dt, mtol, zeta, out):
 
 
 @nb.njit(cache=True)
-def grid_update_genalpha(g, o_fext, mask, vbc, resid, dt, mtol, zeta, alpha_m, beta, gamma,
-                         out):
+def grid_update_genalpha(g, o_fext, mask, vbc, resid, dt, mtol, zeta, local, alpha_m, beta,
+                         gamma, out):
     """Nodal generalized-alpha update (seed eq. 91-93).
 
     g holds [m, m v_p, m a_p, f_int, f_ext]; a^{n+1-alpha_m} = R/m, a^{n+1} =
@@ -109,7 +115,8 @@ def grid_update_genalpha(g, o_fext, mask, vbc, resid, dt, mtol, zeta, alpha_m, b
             for a in range(dim):
                 vo = g[i, 1 + a] / m * mask[i, a] + vbc[i, a]
                 ao = g[i, 1 + dim + a] / m * mask[i, a]
-                amid = (resid[i, a] / m - zeta * vo) * mask[i, a]
+                r = resid[i, a]
+                amid = ((r - local * abs(r) * np.sign(vo)) / m - zeta * vo) * mask[i, a]
                 an = (amid - alpha_m * ao) / (1.0 - alpha_m)
                 vn = vo + dt * ((1.0 - gamma) * ao + gamma * an)
                 out[i, a] = vn
@@ -235,6 +242,7 @@ class ExplicitStepper:
         self.cfl_velocity = reader.get("mpm_cfl_velocity")
         self.scheme = reader.get("mpm_scheme")
         self.damping = reader.get("mpm_damping")
+        self.local_damping = reader.get("mpm_local_damping")
         self.projection = reader.get("mpm_projection")
         self._read_update(reader)
         self.antilocking = None
@@ -442,7 +450,7 @@ class ExplicitStepper:
 
     def grid_update(self, sim, g, dt, out):
         return grid_update_euler(g, sim.assembly.o_fext, self.mask, self.vbc, self.resid, dt,
-                                 sim.mass_tol, self.damping, out)
+                                 sim.mass_tol, self.damping, self.local_damping, out)
 
     def particle_update(self, sim, cache, loc, dt):
         parts = sim.particles
@@ -583,7 +591,8 @@ class GenAlphaStepper(ExplicitStepper):
     def grid_update(self, sim, g, dt, out):
         p = self.params
         return grid_update_genalpha(g, sim.assembly.o_fext, self.mask, self.vbc, self.resid, dt,
-                                    sim.mass_tol, self.damping, p.alpha_m, p.beta, p.gamma, out)
+                                    sim.mass_tol, self.damping, self.local_damping, p.alpha_m,
+                                    p.beta, p.gamma, out)
 
     def particle_update(self, sim, cache, loc, dt):
         p = self.params

@@ -50,6 +50,9 @@ class UpdatedFrame:
         else:
             relative_pk1(H, state["stress"], state["P"])
 
+    def reference_tangent(self, material, particles, T):
+        """The material's dP/dH is already with respect to the stepper's gradient."""
+
 
 class TotalFrame:
     """Total Lagrangian: shapes at X0 with reference domains (F = I to the kernels)."""
@@ -80,6 +83,14 @@ class TotalFrame:
         with particles.access("F") as F:
             _right_inverse_product(H, F, self._Hul)
         return self._Hul
+
+    def reference_tangent(self, material, particles, T):
+        """A small-strain model's d sigma / d H_ul becomes d sigma / d H_X by the chain rule
+        of H_ul = H_X (F^n)^-1: T_aAbB <- sum_C T_aAbC (F^n)^-1_BC (finite-strain models
+        give dP/dF directly: the view's F = I)."""
+        if getattr(material, "small_strain", False):
+            with particles.access("F") as F:
+                _tangent_times_inverse(T, F, self.dim)
 
     def stress_for_p2g(self, material, H, state):
         """P = J sigma F^-T of the full trial F (small-strain models: sigma)."""
@@ -140,6 +151,32 @@ def _right_inverse_product(H, F, out):
         out[p, 1] = H[p, 0] * i01 + H[p, 1] * i11
         out[p, 2] = H[p, 2] * i00 + H[p, 3] * i10
         out[p, 3] = H[p, 2] * i01 + H[p, 3] * i11
+
+
+@nb.njit(cache=True)
+def _tangent_times_inverse(T, F, dim):
+    """T_aAbB <- sum_C T_aAbC Finv_BC per particle, in place (dim = 1 or 2)."""
+    n = T.shape[0]
+    inv = np.zeros((dim, dim))
+    row = np.zeros(dim)
+    for p in range(n):
+        if dim == 1:
+            inv[0, 0] = 1.0 / F[p, 0]
+        else:
+            det = F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2]
+            inv[0, 0], inv[0, 1] = F[p, 3] / det, -F[p, 1] / det
+            inv[1, 0], inv[1, 1] = -F[p, 2] / det, F[p, 0] / det
+        for a in range(dim):
+            for A in range(dim):
+                for b in range(dim):
+                    base = ((a * dim + A) * dim + b) * dim
+                    for B in range(dim):
+                        s = 0.0
+                        for C in range(dim):
+                            s += T[p, base + C] * inv[B, C]
+                        row[B] = s
+                    for B in range(dim):
+                        T[p, base + B] = row[B]
 
 
 def evaluate_shapes(sim):

@@ -14,8 +14,9 @@ configuration Δu_{1-α_f} = (1 - α_f) Δu and the inertia with (1 - α_m) a^{n
     β = (1 - α_m + α_f)^2 / 4.
 The Jacobian is assembled (CSR triplets from a numba kernel) as the consistent tangent
 K = Σ_p V_p^n ∇w_ip A_Δ ∇w_jp (+ M / (β dt^2)), with constrained rows and columns replaced
-by the identity, so it stays symmetric; -snes_mf / -snes_mf_operator and every KSP/PC
-come from the options database.
+by the identity, so it stays symmetric (for a symmetric A_Δ; ``-mpm_antilocking cell`` adds
+the B-bar cell term of petscmpm/antilocking.py, which is not); -snes_mf /
+-snes_mf_operator and every KSP/PC come from the options database.
 """
 
 from __future__ import annotations
@@ -80,21 +81,41 @@ def tangent_triplets(idx, gw, vol0, F, T, dim, rows, cols, vals):
 
 @nb.njit(cache=True)
 def csr_from_triplets(rows, cols, vals, nrows):
-    """Counting sort of (row, col, value) triplets into CSR (duplicates kept; PETSc adds)."""
-    indptr = np.zeros(nrows + 1, dtype=rows.dtype)
+    """Counting sort of (row, col, value) triplets into CSR with the duplicates of a row
+    summed (a particle's corners share nodes, neighbours share rows: PETSc would otherwise
+    search its rows once per triplet)."""
+    count = np.zeros(nrows + 1, dtype=rows.dtype)
     for r in rows:
-        indptr[r + 1] += 1
+        count[r + 1] += 1
     for i in range(nrows):
-        indptr[i + 1] += indptr[i]
-    fill = indptr[:-1].copy()
+        count[i + 1] += count[i]
+    fill = count[:-1].copy()
+    order = np.empty(rows.shape[0], dtype=np.int64)
+    for q in range(rows.shape[0]):
+        order[fill[rows[q]]] = q
+        fill[rows[q]] += 1
+    ncols = 0
+    for q in range(cols.shape[0]):
+        ncols = max(ncols, cols[q] + 1)
+    where = np.full(ncols, -1, dtype=np.int64)
+    indptr = np.zeros(nrows + 1, dtype=rows.dtype)
     c = np.empty_like(cols)
     v = np.empty_like(vals)
-    for q in range(rows.shape[0]):
-        r = rows[q]
-        c[fill[r]] = cols[q]
-        v[fill[r]] = vals[q]
-        fill[r] += 1
-    return indptr, c, v
+    k = 0
+    for r in range(nrows):
+        start = k
+        for t in range(count[r], count[r + 1]):
+            q = order[t]
+            j = cols[q]
+            if where[j] < start:  # first time in this row
+                where[j] = k
+                c[k] = j
+                v[k] = vals[q]
+                k += 1
+            else:
+                v[where[j]] += vals[q]
+        indptr[r + 1] = k
+    return indptr, c[:k], v[:k]
 
 
 @nb.njit(cache=True)
@@ -152,6 +173,15 @@ class ImplicitStepper:
                 raise UserError("option -mpm_dt: value 0 is not allowed; the implicit "
                                 "dynamic stepper needs a fixed time step")
         self.dynamic = self.mode != "quasistatic"
+        self.antilocking = None
+        kind = reader.get("mpm_antilocking")
+        if kind == "node":
+            raise UserError("option -mpm_antilocking: value 'node' is not allowed with "
+                            "-mpm_stepper implicit; allowed: none|cell")
+        if kind == "cell":
+            from petscmpm.antilocking import ImplicitAntiLocking
+
+            self.antilocking = ImplicitAntiLocking(grid)
         self.frame = make_frame(reader.get("mpm_implicit_frame"), dim)
         if self.frame.name == "total":
             if self.dynamic:
@@ -254,6 +284,8 @@ class ImplicitStepper:
     def _trial(self, X):
         sim = self.sim
         H = self._gradients(X)
+        if self.antilocking is not None:  # B-bar: the cell-mean volumetric part
+            self.antilocking.smooth(sim, H)
         n = H.shape[0]
         st = self.state
         if st.get("n") != n:
@@ -287,14 +319,30 @@ class ImplicitStepper:
         n, dim = H.shape[0], self.dim
         T = np.zeros((n, dim**4))
         sim.material.tangent(self.frame.view(sim.particles), H, self.state, T)
+        self.frame.reference_tangent(sim.material, sim.particles, T)
         nn = sim.cache.idx.shape[1]
         m = n * (nn * dim) ** 2
         nown = self.mass.shape[0]
+        al = self.antilocking
+        view = self.frame.view(sim.particles)
+        if al is not None:
+            from petscmpm.antilocking import cell_tangent_triplets, project_tangent
+
+            T0 = T.copy()
+            project_tangent(T, dim)
+            with view.access("vol0", "F") as (v0, F), sim.particles.access("mass") as ms:
+                cargs = (al.order, al.starts, sim.cache.idx, sim.cache.gw, v0, F, T0, ms, dim)
+                empty = np.zeros(0, dtype=PETSc.IntType)
+                m += cell_tangent_triplets(*cargs, empty, empty, np.zeros(0), 0, True)
         rows = np.empty(m + nown * dim, dtype=PETSc.IntType)
         cols = np.empty_like(rows)
         vals = np.zeros(m + nown * dim)
-        with self.frame.view(sim.particles).access("vol0", "F") as (v0, F):
+        with view.access("vol0", "F") as (v0, F):
             q = tangent_triplets(sim.cache.idx, sim.cache.gw, v0, F, T, dim, rows, cols, vals)
+        if al is not None:
+            with view.access("vol0", "F") as (v0, F), sim.particles.access("mass") as ms:
+                q = cell_tangent_triplets(al.order, al.starts, sim.cache.idx, sim.cache.gw, v0,
+                                          F, T0, ms, dim, rows, cols, vals, q, False)
         vals[:q] *= self.force_scale  # d H_{1-alpha_f} / d du
         # inertia and the identity on every owned dof (value set below) keep the diagonal
         own = self._owned_local_dofs
@@ -323,6 +371,8 @@ class ImplicitStepper:
         ref = self.frame.view(sim.particles)
         with ref.access("x") as x:
             sim.shape.evaluate(grid, x, cache, ref)
+            if self.antilocking is not None:
+                self.antilocking.locate(sim, x)
         if sim.filter is not None:  # project the committed state before the solve
             sim.filter.apply(sim, cache)
         self._H = np.zeros((0, dim * dim))
