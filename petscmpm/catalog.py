@@ -36,7 +36,13 @@ def declare_all(reader):
         Option("scene_bc_NAME_kind", "string", "", "scene: fixed|fix_x|fix_y|velocity:vx,vy|"
                "velocity_x:vx|velocity_y:vy for -scene_bc_NAME_region"),
         Option("scene_bc_NAME_moving", "bool", False, "scene: the region moves with its "
-               "prescribed velocity (a footing's nodes follow its base)"))
+               "prescribed velocity (a footing's nodes follow its base)"),
+        Option("scene_load_NAME_region", "string", "", "scene: region (geometry syntax) of a "
+               "surface load: the row of surface nodes it loads"),
+        Option("scene_load_NAME_traction", "reals", (), "scene: traction tx,ty [Pa] of the "
+               "load on the region's x extent (petscmpm/loads.py)"),
+        Option("scene_load_NAME_ramp", "real", 0.0, "scene: the load grows linearly over "
+               "this time [s] (0 = at once)"))
     seen = {}  # option name -> [(plugin, Option)]: cases may share a name (-mms_amplitude)
     for kind in ("shapes", "materials", "steppers", "cases"):
         for name in registry.names(kind):

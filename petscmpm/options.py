@@ -22,7 +22,8 @@ PETSC_GENERAL_PREFIXES = (
     "fp_trap", "mpi_", "memory_", "objects_", "check_", "viewer_", "use_gpu_aware_mpi",
     "start_in_debugger", "debugger", "petsc_", "skip_petscrc", "history", "python",
 )
-PETSC_SOLVER_PREFIXES = ("snes_", "ksp_", "pc_", "mat_", "sub_", "mg_", "fieldsplit_")
+PETSC_SOLVER_PREFIXES = ("snes_", "ksp_", "pc_", "mat_", "sub_", "mg_", "fieldsplit_",
+                         "redundant_")
 
 
 @dataclass(frozen=True)

@@ -61,6 +61,7 @@ class ResidualAssembly:
         self.no_body = np.zeros((0, dim))
         self.no_affine = np.zeros((0, dim * dim))
         self._vecs = np.zeros((0, nvec * dim))
+        self.nodal_load = None  # (owned nodes, dim) external nodal forces (surface loads)
 
     def _gather_vectors(self, particles, views):
         """(n, nvec*dim) particle vectors; the velocity view itself when it is the only one."""
@@ -109,6 +110,9 @@ class ResidualAssembly:
                                "ghosted grid (it was not migrated to the rank owning its cell)")
         self.glob.zeroEntries()
         self.da.localToGlobal(self.loc, self.glob, addv=PETSc.InsertMode.ADD_VALUES)
+        if self.nodal_load is not None and mode & transfer.FORCES:
+            o = self.o_fext
+            self.glob.getArray().reshape(-1, self.dof)[:, o:o + self.dim] += self.nodal_load
         return self.glob.getArray(readonly=True).reshape(-1, self.dof)
 
     def writable(self):

@@ -8,7 +8,8 @@
 
 Seeding (``petscmpm.bodies``), the initial K0 stress (``petscmpm.initial_stress``),
 boundary conditions on regions (``petscmpm.regions``) and the excavation
-(``petscmpm.excavation``) each live in their own module; this one reads the scene's
+(``petscmpm.excavation``) and surface loads (``petscmpm.loads``) each live in their own
+module; this one reads the scene's
 options and hands the pieces to the simulation.
 """
 
@@ -67,6 +68,9 @@ class Scene(Case):
             b.material.prestress = True
         self.initial_stress = reader.get("scene_initial_stress")
         self.region_bcs = regions.read_region_bcs(reader, dim)
+        from petscmpm.loads import NodalLoads, read_loads
+
+        self.loads = NodalLoads(read_loads(reader, dim))
         self.reaction_file = reader.get("scene_reaction_file") if self.region_bcs else ""
         self._moving = any(bc.moving for bc in self.region_bcs)
         from petscmpm.excavation import Excavation
@@ -128,6 +132,11 @@ class Scene(Case):
                 self._gravity0 = sim.assembly.gravity.copy()
             sim.assembly.gravity = self._gravity0 * min(time / self.gravity_ramp, 1.0)
 
+    def body_force(self, sim, time):
+        """Surface loads at the time the stepper evaluates its forces."""
+        if self.loads.loads:
+            sim.assembly.nodal_load = self.loads.at(sim, time)
+
     def after_step(self, sim, time):
         if not self.region_bcs:
             return
@@ -149,6 +158,8 @@ class Scene(Case):
                 if bc.moving else np.zeros(self.dim)).tolist()} for bc in self.region_bcs}
         if self.excavation.region is not None:
             out["excavation"] = self.excavation.summary()
+        if self.loads.loads:
+            out["loads"] = {ld.name: ld.describe() for ld in self.loads.loads}
         return out
 
     def state(self):
