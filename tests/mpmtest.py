@@ -77,6 +77,19 @@ def fitted_rate(h, err):
     return float(np.polyfit(np.log(h), np.log(err), 1)[0])
 
 
+def newton_rates(history, min_its, floor=1e-12):
+    """Per implicit step with >= ``min_its`` Newton iterations, the rate
+    p = log(r_{k+1}/r_k) / log(r_k/r_{k-1}) of its last three residuals above the round-off
+    floor (``floor`` r_0)."""
+    rates = []
+    for h in history:
+        r = np.array(h["residuals"])
+        r = r[r >= floor * r[0]]
+        if h["newton"] >= min_its and r.size >= 3:
+            rates.append(float(np.log(r[-1] / r[-2]) / np.log(r[-2] / r[-3])))
+    return rates
+
+
 def clean_env():
     """Environment for a child MPI job started from inside an mpiexec'd process."""
     drop = ("PMI_", "PMIX_", "MPIR_", "HYDRA_", "MPICH_", "MPI_")

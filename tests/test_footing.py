@@ -7,7 +7,7 @@ import os
 import tempfile
 
 import numpy as np
-from mpmtest import COMM, all_true, read_opts_file, run_case
+from mpmtest import COMM, all_true, newton_rates, read_opts_file, run_case
 
 from petscmpm.errors import UserError
 
@@ -71,12 +71,7 @@ def test_newton_converges_quadratically_on_a_mohr_coulomb_footing_step():
               snes_rtol=1e-12, snes_atol=1e-8, snes_max_it=25)
     o.pop("mpm_damping")
     sim = run_case(o)
-    rates = []
-    for h in sim.stepper.history:
-        r = np.array(h["residuals"])
-        r = r[r >= 1e-12 * r[0]]
-        if h["newton"] >= 6 and r.size >= 3:
-            rates.append(float(np.log(r[-1] / r[-2]) / np.log(r[-2] / r[-3])))
+    rates = newton_rates(sim.stepper.history, 6)
     with sim.particles.access("plastic_shear_strain") as xi:
         plastic = sum(COMM.allgather(int((xi > 0).sum())))
     q = sim.summary["footing"]["pressure_curve"][-1][1]

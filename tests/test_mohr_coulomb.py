@@ -184,7 +184,7 @@ def test_implicit_newton_converges_quadratically_on_a_yielding_cut():
     # quasi-static load steps, GMRES: the non-associated tangent is not symmetric): the
     # rate p_k = log(r_{k+1}/r_k) / log(r_k/r_{k-1}) of the last iterations above the
     # round-off floor (1e-12 r_0; KSP rtol 1e-13) is >= 1.8 (measured 1.88 and 3.8).
-    from mpmtest import read_opts_file, run_case
+    from mpmtest import newton_rates, read_opts_file, run_case
 
     o = read_opts_file("scene_vertical_cut.opts")
     for k in ("body_clay_tresca_su", "scene_gravity_ramp", "mpm_damping", "mpm_cfl",
@@ -197,12 +197,7 @@ def test_implicit_newton_converges_quadratically_on_a_yielding_cut():
               "ksp_rtol": 1e-13, "snes_rtol": 1e-12, "snes_atol": 1e-7,
               "scene_domain": "0,0,3,1.25", "mpm_h": 0.125})
     sim = run_case(o)
-    rates = []
-    for h in sim.stepper.history:
-        r = np.array(h["residuals"])
-        r = r[r >= 1e-12 * r[0]]
-        if h["newton"] >= 4 and r.size >= 3:
-            rates.append(float(np.log(r[-1] / r[-2]) / np.log(r[-2] / r[-3])))
+    rates = newton_rates(sim.stepper.history, 4)
     with sim.particles.access("plastic_shear_strain") as xi:
         plastic = int((xi > 0).sum())
     plastic = sum(__import__("mpmtest").COMM.allgather(plastic))

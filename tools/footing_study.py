@@ -42,6 +42,12 @@ def run(opts, extra, ranks):
         return summ, curve, wall, err
 
 
+def _row(material, label, al, summ, curve, wall, err):
+    f = summ["footing"] if summ else {}
+    return [material, label, al, f.get("limit_pressure"), f.get("analytic_pressure"),
+            f.get("ratio"), float(curve[:, 2].max()) if curve.size else 0.0, wall, err]
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ranks", type=int, default=2)
@@ -52,19 +58,13 @@ def main():
         for n, al in TRESCA:
             extra = ["-mpm_h", repr(1.0 / n), "-mpm_antilocking", al]
             summ, curve, wall, err = run("options/footing_tresca.opts", extra, args.ranks)
-            f = summ["footing"] if summ else {}
-            rows.append(["tresca", f"B/h = {n}", al, f.get("limit_pressure"),
-                         f.get("analytic_pressure"), f.get("ratio"),
-                         float(curve[:, 2].max()) if curve.size else 0.0, wall, err])
+            rows.append(_row("tresca", f"B/h = {n}", al, summ, curve, wall, err))
             curves[("tresca", n, al)] = curve
             print(rows[-1], flush=True)
     if args.only in (None, "mc"):
         for label, extra in MC:
             summ, curve, wall, err = run("options/footing_mc.opts", extra, args.ranks)
-            f = summ["footing"] if summ else {}
-            rows.append(["mohr_coulomb", label, "none (ppc 1)", f.get("limit_pressure"),
-                         f.get("analytic_pressure"), f.get("ratio"),
-                         float(curve[:, 2].max()) if curve.size else 0.0, wall, err])
+            rows.append(_row("mohr_coulomb", label, "none (ppc 1)", summ, curve, wall, err))
             curves[("mc", label)] = curve
             print(rows[-1], flush=True)
     out = os.path.join(ROOT, "docs/study/footing.csv")
