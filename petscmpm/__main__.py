@@ -31,7 +31,10 @@ def main(argv=None) -> int:
             run_stages(reader, stage_files(reader, reader.base_dir))
             return 0
         sim = Simulation(reader)
-        sim.run()
+        sim.stop_flag = _stop_on_signals()
+        summary = sim.run()
+        if summary["status"] == "interrupted":
+            return 130
     except UserError as err:
         PETSc.Sys.Print(f"petscmpm: error: {err}")
         # the error said it all: keep PETSc from listing the options the run never reached
@@ -40,6 +43,23 @@ def main(argv=None) -> int:
             db.hasName(name)
         return 1
     return 0
+
+
+def _stop_on_signals():
+    """SIGINT / SIGTERM ask the run to stop at the next step boundary (summary, output and
+    checkpoint written); a second SIGINT interrupts at once."""
+    import signal
+
+    flag = [0]
+
+    def handler(signum, frame):
+        if flag[0] and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        flag[0] = 1
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)
+    return flag
 
 
 def _help(reader, PETSc):

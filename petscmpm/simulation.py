@@ -46,6 +46,8 @@ def core_options(registry):
         Option("mpm_mass_tol", "real", 1e-12, "nodes lighter than this fraction of the "
                "lightest particle's mass are inactive", minimum=0.0),
         Option("mpm_monitor", "int", 0, "progress line every K steps (0 = none)", minimum=0),
+        Option("mpm_monitor_seconds", "real", 0.0, "progress line every S seconds of wall "
+               "time (0 = none; with -mpm_monitor, whichever comes first)", minimum=0.0),
         Option("mpm_energy_file", "string", "", "CSV time series of the energies (kinetic, "
                "strain, external work, total) and momenta"),
         Option("mpm_energy_interval", "int", 1, "steps between rows of -mpm_energy_file",
@@ -113,6 +115,10 @@ class Simulation:
                             f"allowed; give {self.dim} components")
         self.outside = get("mpm_outside")
         self.monitor_every = get("mpm_monitor")
+        self.monitor_seconds = get("mpm_monitor_seconds")
+        # set by the command line's SIGINT/SIGTERM handler: [0] -> 1 asks the run to stop
+        # at the next step boundary (checked collectively), with summary and checkpoint
+        self.stop_flag = None
         self.energy_file = get("mpm_energy_file")
         self.energy_every = get("mpm_energy_interval") if self.energy_file else 0
         self.summary_file = get("mpm_summary")
@@ -287,6 +293,7 @@ class Simulation:
         self._energy_row(open_file=not self.restarted)
         loop_start = None
         t_wall0, t_sim0 = wallclock.perf_counter(), self.time
+        last_line = t_wall0
         try:
             while self.time < self.final_time * (1 - 1e-14) and self.step_count < self.max_steps:
                 if self.step_count == self.run_start[1] + 1:  # the first step compiled the JIT
@@ -306,12 +313,22 @@ class Simulation:
                 self.case.after_step(self, self.time)
                 if self.energy_every and self.step_count % self.energy_every == 0:
                     self._energy_row()
-                if self.monitor_every and self.step_count % self.monitor_every == 0:
+                line = bool(self.monitor_every and self.step_count % self.monitor_every == 0)
+                if self.monitor_seconds > 0:  # rank 0's clock decides, for every rank
+                    now = wallclock.perf_counter()
+                    line = self.mpi.bcast(line or now - last_line >= self.monitor_seconds)
+                if line:
                     self._progress(dt, t_wall0, t_sim0)
+                    last_line = wallclock.perf_counter()
                 if self.output_interval and self.step_count % self.output_interval == 0:
                     self._write_output()
                 if self.checkpoint_every and self.step_count % self.checkpoint_every == 0:
                     self.write_checkpoint()
+                if self.stop_flag is not None and self.mpi.allreduce(int(self.stop_flag[0]),
+                                                                     op=_max()):
+                    return self._finish(t0, loop_start, "interrupted",
+                                        f"interrupted by a signal at step {self.step_count}, "
+                                        f"t = {self.time:.6g} s")
         except UserError as err:
             # a run that stops after set-up still leaves its summary (collective: the
             # errors that stop a run are raised on every rank)
@@ -337,11 +354,12 @@ class Simulation:
         self.mpi.Barrier()
         t_end = wallclock.perf_counter()
         self.timers.counting = False
-        # after a failure the state may be non-finite or outside the grid: summary only
-        if status == "finished" and (not self.output_interval
-                                     or self.step_count % self.output_interval):
+        # after a failure the state may be non-finite or outside the grid: summary only; an
+        # interrupted run stopped at a step boundary and keeps its output and checkpoint
+        whole = status in ("finished", "interrupted")
+        if whole and (not self.output_interval or self.step_count % self.output_interval):
             self._write_output()
-        if status == "finished" and self.checkpoint_stem and (
+        if whole and self.checkpoint_stem and (
                 not self.checkpoint_every or self.step_count % self.checkpoint_every):
             self.write_checkpoint()
         if loop_start is None:
@@ -385,6 +403,11 @@ class Simulation:
         if self.summary_file and self.mpi.rank == 0:
             with open(self.summary_file, "w") as fh:
                 json.dump(self.summary, fh, indent=2)
+        if status == "interrupted":
+            self._print(f"petscmpm: {reason}; summary"
+                        + (f" {self.summary_file}" if self.summary_file else " not asked for")
+                        + (f", checkpoint {self.checkpoint_stem}-{self.step_count}.h5"
+                           if self.checkpoint_stem else ""))
         if status != "finished":
             return self.summary
         self._print(f"petscmpm: done, {self.step_count} steps to t = {self.time:.6g} s in "

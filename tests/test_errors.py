@@ -96,3 +96,43 @@ def test_a_failed_run_still_writes_its_summary_and_progress_has_an_eta():
         ok = (b["status"] == "failed" and "left the grid at step" in b["reason"]
               and b["steps"] > 0 and g["status"] == "finished")
     assert all_true(COMM.bcast(ok, root=0)), (rc, out[-1500:], err[-800:], out2[-800:])
+
+
+def test_a_signal_stops_the_run_at_a_step_with_summary_and_checkpoint():
+    # Claim: SIGTERM to a 2-rank run (mpiexec forwards it) stops it at the next step
+    # boundary on both ranks: the summary says 'interrupted' with the step, the checkpoint
+    # of that step is readable, and -mpm_monitor_seconds printed progress lines by wall time.
+    import json
+    import os
+    import signal
+    import subprocess
+    import tempfile
+    import time
+
+    from mpmtest import COMM, ROOT, clean_env
+
+    ok, info = False, ""
+    if COMM.rank == 0:
+        d = tempfile.mkdtemp()
+        js, ck = os.path.join(d, "s.json"), os.path.join(d, "ck")
+        cmd = ["mpiexec", "-n", "2", PYTHON, "-m", "petscmpm", *CASE, "-mpm_final_time",
+               "1e3", "-mpm_monitor_seconds", "0.2", "-mpm_summary", js, "-mpm_checkpoint",
+               ck, "-mpm_checkpoint_interval", "100000"]
+        p = subprocess.Popen(cmd, cwd=ROOT, env=clean_env(), stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+        lines = []
+        t0 = time.time()
+        while len([s for s in lines if s.startswith("step")]) < 2 and time.time() - t0 < 120:
+            lines.append(p.stdout.readline())
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=120)
+        s = json.load(open(js)) if os.path.exists(js) else {}
+        n = s.get("steps", -1)
+        import h5py
+
+        path = f"{ck}-{n}.h5"
+        readable = os.path.exists(path) and "particles" in h5py.File(path, "r")
+        ok = (s.get("status") == "interrupted" and f"at step {n}" in s.get("reason", "")
+              and readable and len([x for x in lines if "ETA" in x]) >= 2)
+        info = ("".join(lines[-3:]) + out[-500:] + err[-500:], s.get("status"), path)
+    assert all_true(COMM.bcast(ok, root=0)), info
