@@ -39,7 +39,44 @@ def test_hdf5_and_xdmf_hold_the_particles_and_fields_written():
         tree = ET.parse(stem + ".xdmf")
         items = [e.text for e in tree.iter("DataItem") if e.get("Format") == "HDF"]
         ok &= any(t.endswith(f"/particles/{keys[-1]}/stress") for t in items)
-        ok &= len(list(tree.iter("Time"))) == 2 * len(keys)
+        ok &= len(list(tree.iter("Time"))) == len(keys)
+        ok &= len(list(ET.parse(stem + "_grid.xdmf").iter("Time"))) == len(keys)
+    assert all_true(ok)
+
+
+def test_meshio_reads_the_particle_and_grid_series():
+    # Claim: meshio's XDMF TimeSeriesReader reads a 2-rank run's STEM.xdmf and
+    # STEM_grid.xdmf: every step's time, particle count and fields equal the HDF5's, the
+    # positions come per step, ids are integers, and the last count is the summary's.
+    import meshio
+
+    tmp = COMM.bcast(tempfile.mkdtemp(prefix="petscmpm-mio-") if COMM.rank == 0 else None)
+    stem = os.path.join(tmp, "cut")
+    opts = read_opts_file("scene_layers.opts")
+    opts.update({"mpm_monitor": 0, "mpm_output": stem, "mpm_output_interval": 40,
+                 "mpm_final_time": 0.02})
+    sim = run_case(opts)
+    ok = True
+    if COMM.rank == 0:
+        with h5py.File(stem + ".h5", "r") as f, \
+                meshio.xdmf.TimeSeriesReader(stem + ".xdmf") as r:
+            keys = sorted(f["particles"])
+            pts, cells = r.read_points_cells()
+            ok &= r.num_steps == len(keys) and cells[0].type == "vertex"
+            for k, key in enumerate(keys):
+                t, pd, _ = r.read_data(k)
+                gp = f["particles"][key]
+                ok &= t == gp.attrs["time"] and pd["id"].dtype.kind == "i"
+                ok &= np.array_equal(pd["position"], gp["points"][:])
+                ok &= all(np.array_equal(pd[name], gp[name][:]) for name in ("v", "stress"))
+            ok &= pd["position"].shape[0] == sim.summary["particles"]
+        with meshio.xdmf.TimeSeriesReader(stem + "_grid.xdmf") as r:
+            gpts, gcells = r.read_points_cells()
+            t, gd, _ = r.read_data(r.num_steps - 1)
+            ok &= gcells[0].type == "quad" and gd["mass"].shape == (gpts.shape[0],)
+            ok &= abs(gd["mass"].sum() - sum(b["mass"] for b in
+                                             sim.summary["bodies"].values())) < 1e-9 * gd[
+                "mass"].sum()
     assert all_true(ok)
 
 

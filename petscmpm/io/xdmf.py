@@ -1,10 +1,17 @@
-"""Particles and grid fields to one HDF5 file (h5py) with an XDMF 3 index for ParaView.
+"""Particles and grid fields to one HDF5 file (h5py) with XDMF 3 indexes for ParaView and
+meshio.
 
 Everything is gathered to rank 0, which alone writes (pip's h5py is serial).  Particles are
 written sorted by id, so a file does not depend on the number of ranks.  Layout:
-    /particles/<step>/{points, id, <field>...}    /grid/<step>/{mass, velocity}
-The XDMF file holds two temporal collections, "particles" (Polyvertex) and "grid"
-(2DCoRectMesh in 2D, Polyvertex nodes in 1D), and is rewritten after every output.
+    /particles/<step>/{points, cells, id, <field>...}    /grid/<step>/{mass, velocity}
+    /grid_mesh/{points, cells}                           (the grid's nodes and cells, once)
+Two XDMF files, rewritten after every output, each one temporal collection of uniform grids
+(what meshio's ``TimeSeriesReader`` reads: one collection, a topology with its
+connectivity, one DataItem per attribute):
+    STEM.xdmf       particles: Polyvertex with connectivity, attributes id (integer),
+                    position (the moving points again as per-step point data: meshio takes
+                    the mesh from the first step only) and the fields asked for
+    STEM_grid.xdmf  grid nodes: Quadrilateral cells in 2D, Polyvertex in 1D; mass, velocity
 """
 
 from __future__ import annotations
@@ -38,6 +45,28 @@ def xdmf_array(a, dim):
     if bs == dim * dim:
         return _tensor9(a, dim)
     return a
+
+
+def _grid_mesh(grid):
+    """Node coordinates (natural order, x fastest) and cells of the grid: quadrilaterals
+    counter-clockwise in 2D, one vertex per node in 1D."""
+    nn = grid.nnodes
+    if grid.dim == 1:
+        x = grid.lo[0] + grid.h * np.arange(nn[0])
+        return _pad3(x[:, None]), np.arange(nn[0], dtype=np.int64)[:, None]
+    ii, jj = np.meshgrid(np.arange(nn[0]), np.arange(nn[1]))
+    pts = np.zeros((nn[0] * nn[1], 3))
+    pts[:, 0] = grid.lo[0] + grid.h * ii.reshape(-1)
+    pts[:, 1] = grid.lo[1] + grid.h * jj.reshape(-1)
+    i, j = np.meshgrid(np.arange(nn[0] - 1), np.arange(nn[1] - 1))
+    n0 = (i + j * nn[0]).reshape(-1)
+    cells = np.stack([n0, n0 + 1, n0 + 1 + nn[0], n0 + nn[0]], axis=1).astype(np.int64)
+    return pts, cells
+
+
+def _item(path, dims, number="Float", precision=8):
+    return (f'<DataItem Format="HDF" NumberType="{number}" Precision="{precision}" '
+            f'Dimensions="{dims}">{path}</DataItem>')
 
 
 class OutputWriter:
@@ -110,73 +139,72 @@ class OutputWriter:
                 gp = f.require_group("particles").create_group(key)
                 gp.attrs["time"] = time
                 gp["points"] = _pad3(parts["x"])
-                gp["id"] = parts["id"][:, 0]
+                gp["cells"] = np.arange(parts["x"].shape[0], dtype=np.int64)[:, None]
+                gp["id"] = parts["id"][:, 0].astype(np.int64)
                 for name in self.names:
                     gp[name] = xdmf_array(parts[name].astype(float), sim.dim)
                 gg = f.require_group("grid").create_group(key)
                 gg.attrs["time"] = time
                 gg["mass"] = grid[0]
                 gg["velocity"] = _pad3(grid[1])
-                if sim.dim == 1:
-                    x = sim.grid.lo[0] + sim.grid.h * np.arange(sim.grid.nnodes[0])
-                    gg["points"] = _pad3(x[:, None])
+                if "grid_mesh" not in f:
+                    pts, cells = _grid_mesh(sim.grid)
+                    gm = f.create_group("grid_mesh")
+                    gm["points"], gm["cells"] = pts, cells
             self.steps.append((step, time, parts["x"].shape[0]))
             self._write_index()
         sim.mpi.Barrier()
 
     # ---------------------------------------------------------------- XDMF
-    def _attr(self, path, name, arr_shape, center):
+    def _attr(self, path, name, arr_shape, center, number="Float"):
         n, bs = arr_shape
         kind = {1: "Scalar", 3: "Vector", 9: "Tensor"}[bs]
         dims = f"{n}" if bs == 1 else f"{n} {bs}"
         return (f'<Attribute Name="{name}" AttributeType="{kind}" Center="{center}">'
-                f'<DataItem Format="HDF" NumberType="Float" Precision="8" Dimensions="{dims}">'
-                f"{path}</DataItem></Attribute>")
+                f"{_item(path, dims, number)}</Attribute>")
 
     def _write_index(self):
         sim = self.sim
         h5 = os.path.basename(self.h5name)
         dim = sim.dim
         pgrids, ggrids = [], []
+        nn = int(np.prod(sim.grid.nnodes))
+        if dim == 2:
+            nc = int(np.prod(np.asarray(sim.grid.nnodes) - 1))
+            gtopo = (f'<Topology TopologyType="Quadrilateral" NumberOfElements="{nc}">'
+                     f'{_item(f"{h5}:/grid_mesh/cells", f"{nc} 4", "Int")}</Topology>')
+        else:
+            gtopo = (f'<Topology TopologyType="Polyvertex" NumberOfElements="{nn}" '
+                     f'NodesPerElement="1">{_item(f"{h5}:/grid_mesh/cells", f"{nn} 1", "Int")}'
+                     "</Topology>")
+        ggeom = f'<Geometry GeometryType="XYZ">{_item(f"{h5}:/grid_mesh/points", f"{nn} 3")}' \
+            "</Geometry>"
         for step, time, n in self.steps:
             key = f"{step:08d}"
-            attrs = [self._attr(f"{h5}:/particles/{key}/id", "id", (n, 1), "Node")]
+            pre = f"{h5}:/particles/{key}"
+            attrs = [self._attr(f"{pre}/id", "id", (n, 1), "Node", "Int"),
+                     self._attr(f"{pre}/points", "position", (n, 3), "Node")]
             for name in self.names:
                 bs = sim.particles.fields[name][0]
                 bs = 1 if bs == 1 else 3 if bs == dim else 9 if bs == dim * dim else 0
                 if bs == 0:
                     continue
-                attrs.append(self._attr(f"{h5}:/particles/{key}/{name}", name, (n, bs), "Node"))
+                attrs.append(self._attr(f"{pre}/{name}", name, (n, bs), "Node"))
             pgrids.append(
                 f'<Grid Name="particles_{key}" GridType="Uniform"><Time Value="{time!r}"/>'
-                f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1"/>'
-                f'<Geometry GeometryType="XYZ"><DataItem Format="HDF" NumberType="Float" '
-                f'Precision="8" Dimensions="{n} 3">{h5}:/particles/{key}/points</DataItem>'
-                f"</Geometry>{''.join(attrs)}</Grid>")
-            nn = int(np.prod(sim.grid.nnodes))
+                f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}" '
+                f'NodesPerElement="1">{_item(f"{pre}/cells", f"{n} 1", "Int")}</Topology>'
+                f'<Geometry GeometryType="XYZ">{_item(f"{pre}/points", f"{n} 3")}</Geometry>'
+                f"{''.join(attrs)}</Grid>")
             gattrs = (self._attr(f"{h5}:/grid/{key}/mass", "mass", (nn, 1), "Node")
                       + self._attr(f"{h5}:/grid/{key}/velocity", "velocity", (nn, 3), "Node"))
-            if dim == 2:
-                nx, ny = sim.grid.nnodes
-                topo = (f'<Topology TopologyType="2DCoRectMesh" Dimensions="{ny} {nx}"/>'
-                        '<Geometry GeometryType="ORIGIN_DXDY">'
-                        '<DataItem Format="XML" NumberType="Float" Dimensions="2">'
-                        f"{float(sim.grid.lo[1])!r} {float(sim.grid.lo[0])!r}</DataItem>"
-                        '<DataItem Format="XML" NumberType="Float" Dimensions="2">'
-                        f"{float(sim.grid.h)!r} {float(sim.grid.h)!r}</DataItem></Geometry>")
-            else:
-                topo = (f'<Topology TopologyType="Polyvertex" NumberOfElements="{nn}" '
-                        'NodesPerElement="1"/><Geometry GeometryType="XYZ">'
-                        f'<DataItem Format="HDF" NumberType="Float" Precision="8" '
-                        f'Dimensions="{nn} 3">{h5}:/grid/{key}/points</DataItem></Geometry>')
             ggrids.append(f'<Grid Name="grid_{key}" GridType="Uniform"><Time Value="{time!r}"/>'
-                          f"{topo}{gattrs}</Grid>")
-        text = ('<?xml version="1.0" ?>\n<Xdmf Version="3.0"><Domain>\n'
-                '<Grid Name="particles" GridType="Collection" CollectionType="Temporal">\n'
-                + "\n".join(pgrids) + "\n</Grid>\n"
-                '<Grid Name="grid" GridType="Collection" CollectionType="Temporal">\n'
-                + "\n".join(ggrids) + "\n</Grid>\n</Domain></Xdmf>\n")
-        tmp = self.stem + ".xdmf.tmp"
-        with open(tmp, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, self.stem + ".xdmf")
+                          f"{gtopo}{ggeom}{gattrs}</Grid>")
+        for suffix, name, grids in (("", "particles", pgrids), ("_grid", "grid", ggrids)):
+            text = ('<?xml version="1.0" ?>\n<Xdmf Version="3.0"><Domain>\n'
+                    f'<Grid Name="{name}" GridType="Collection" CollectionType="Temporal">\n'
+                    + "\n".join(grids) + "\n</Grid>\n</Domain></Xdmf>\n")
+            tmp = self.stem + suffix + ".xdmf.tmp"
+            with open(tmp, "w") as fh:
+                fh.write(text)
+            os.replace(tmp, self.stem + suffix + ".xdmf")
