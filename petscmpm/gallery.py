@@ -227,6 +227,7 @@ def vortex(a):
                 key = sorted(f["particles"])[-1]
                 g = f["particles"][key]
                 x, X = g["points"][:, :2], g["X0"][:]
+                t_out = float(g.attrs["time"])
             drift = np.hypot(x[:, 0], x[:, 1]) - np.hypot(X[:, 0], X[:, 1])
             sc = ax.scatter(x[:, 0], x[:, 1], c=drift, s=4, cmap="coolwarm", vmin=-0.2,
                             vmax=0.2)
@@ -236,7 +237,9 @@ def vortex(a):
             ax.set_xticks(np.arange(-1.5, 1.51, 0.125), minor=True)
             ax.set_yticks(np.arange(-1.5, 1.51, 0.125), minor=True)
             ax.grid(which="minor", lw=0.3)
-            ax.set_title(f"{shape}, step {int(key)}\n{note}", fontsize=8)
+            ax.set_xlabel("x [m]")
+            ax.set_ylabel("y [m]")
+            ax.set_title(f"{shape}, t = {t_out:.3g} s (output {int(key)})\n{note}", fontsize=8)
     fig.colorbar(sc, ax=axes, shrink=0.8, label="radial drift |x| - |X| [m]")
     fig.savefig(os.path.join(a.out, "vortex_A1_h0125.png"), dpi=90)
 

@@ -164,47 +164,88 @@ def markdown_table(stem):
     return "\n".join(out)
 
 
+# the panels' columns: a family of related shapes each (a method's family is that of its
+# shape, whatever its variant suffix, e.g. cpdi1+imls)
+FAMILIES = (("linear hats", ("linear", "ddmp")), ("GIMP", ("ugimp", "cpgimp", "cpgimp_stretch")),
+            ("CPDI", ("cpdi1", "cpdi2")), ("B-splines", ("bspline2", "bspline3")))
+UNITS = {"displacement_rms": "displacement RMS error [m]",
+         "velocity_rms": "velocity RMS error [m/s]", "stress_rms": "stress RMS error [Pa]"}
+
+
+def _family(method):
+    shape = method.split("+")[0]
+    return next((name for name, members in FAMILIES if shape in members), "other")
+
+
 def plot(groups, out, title):
-    """Error against h and against the time-stepping wall time: one colour per method,
-    one line style per ppc, the legend (method, ppc, fitted rate) beside the panels."""
+    """Error against h and against the time-stepping wall time, as small multiples: a row
+    per error, a column per shape family; within a panel a colour and marker per method and
+    a line style per ppc (particles per cell per direction); the fitted rate in the legend."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     methods = list(dict.fromkeys(m for m, _ in groups))
+    fams = [f for f, _ in FAMILIES + (("other", ()),) if any(_family(m) == f for m in methods)]
     ppcs = sorted({p for _, p in groups})
-    colour = {m: plt.cm.tab10(i % 10) for i, m in enumerate(methods)}
-    style = {p: ("-o", "--s", ":^", "-.v")[i % 4] for i, p in enumerate(ppcs)}
+    style = {p: ("-", "--", ":", "-.")[i % 4] for i, p in enumerate(ppcs)}
+    look = {}
+    for f in fams:
+        mine = [m for m in methods if _family(m) == f]
+        for i, m in enumerate(mine):
+            look[m] = (plt.cm.tab10(i % 10), "osd^v<>"[i % 7])
     for xkey, xlabel, suffix in (("h", "cell size h [m]", "error_vs_h"),
                                  ("loop_time_s", "time-stepping wall time [s]",
                                   "error_vs_time")):
-        fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
-        for ax, k in zip(axes, ERRORS, strict=True):
-            for (method, ppc), rs in groups.items():
-                rs = [r for r in rs if r["status"] == "ok"]
-                if not rs:
-                    continue
-                x = [r[xkey] for r in rs]
-                y = [r[k] for r in rs]
-                lab = f"{method} ppc={ppc}"
+        fig, axes = plt.subplots(len(ERRORS), len(fams), figsize=(3.6 * len(fams) + 0.6, 9),
+                                 squeeze=False, sharex="row", sharey="row")
+        for row, k in enumerate(ERRORS):
+            for col, f in enumerate(fams):
+                ax = axes[row, col]
+                for (method, ppc), rs in groups.items():
+                    rs = [r for r in rs if r["status"] == "ok"]
+                    if _family(method) != f or not rs:
+                        continue
+                    x = [r[xkey] for r in rs]
+                    y = [r[k] for r in rs]
+                    lab = f"{method}, ppc {ppc}"
+                    if xkey == "h" and len(x) > 1:
+                        lab += f" (rate {fitted_rate(x, y):.2f})"
+                    c, mk = look[method]
+                    ax.loglog(x, y, style[ppc], marker=mk, color=c, ms=4, lw=1.1, label=lab)
                 if xkey == "h":
-                    lab += f" ({fitted_rate(x, y):.2f})"
-                ax.loglog(x, y, style[ppc], color=colour[method], ms=4, lw=1.2, label=lab)
-            if xkey == "h":
-                x = np.array(sorted({r["h"] for rs in groups.values() for r in rs}))
-                y0 = np.nanmin([r[k] for rs in groups.values() for r in rs if r["h"] == x.max()])
-                if np.isfinite(y0):
-                    ax.loglog(x, y0 * (x / x.max()) ** 2, "k-", lw=0.6, label="slope 2")
-            ax.set_xlabel(xlabel)
-            ax.set_ylabel(k.replace("_", " "))
-            ax.grid(True, which="both", alpha=0.3)
-        handles, labels = axes[0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="center left", bbox_to_anchor=(0.995, 0.5),
-                   fontsize=7, ncol=1 + len(labels) // 30, frameon=False)
+                    x = np.array(sorted({r["h"] for rs in groups.values() for r in rs}))
+                    y0 = np.nanmin([r[k] for rs in groups.values() for r in rs
+                                    if r["h"] == x.max()] + [np.nan])
+                    if np.isfinite(y0):
+                        ax.loglog(x, y0 * (x / x.max()) ** 2, color="0.5", lw=0.6,
+                                  label="slope 2")
+                if row == 0:
+                    ax.set_title(f)
+                if row == len(ERRORS) - 1:
+                    ax.set_xlabel(xlabel)
+                if col == 0:
+                    ax.set_ylabel(UNITS[k])
+                ax.grid(True, which="both", alpha=0.3)
+                ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+                if xkey == "h":  # the study's cell sizes as plain numbers
+                    hs = sorted({r["h"] for rs in groups.values() for r in rs})
+                    ax.set_xticks(hs, [f"{v:g}" for v in hs])
+                ax.tick_params(axis="x", labelsize=7)
+                if not any(r["status"] == "ok" for (m, _), rs in groups.items()
+                           if _family(m) == f for r in rs):
+                    ax.text(0.5, 0.5, "no run finished\n(see the table)", ha="center",
+                            va="center", transform=ax.transAxes, fontsize=8, color="0.4")
+                if row == len(ERRORS) - 1:
+                    hl = axes[0, col].get_legend_handles_labels()
+                    if hl[0]:
+                        ax.legend(*hl, fontsize=6.5, loc="upper center", ncol=1,
+                                  bbox_to_anchor=(0.5, -0.28), frameon=False)
         fig.suptitle(title)
         fig.tight_layout()
-        fig.savefig(f"{out}_{suffix}.png", dpi=110, bbox_inches="tight")
+        fig.savefig(f"{out}_{suffix}.png", dpi=100, bbox_inches="tight")
         plt.close(fig)
 
 
