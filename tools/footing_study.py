@@ -38,7 +38,8 @@ def run(opts, extra, ranks):
         curve = np.loadtxt(cv, delimiter=",", skiprows=1, ndmin=2) if os.path.exists(cv) \
             else np.zeros((0, 4))
         summ = json.load(open(js)) if os.path.exists(js) else None
-        err = p.stderr.strip().splitlines()[-1] if p.returncode else ""
+        said = (p.stdout + p.stderr).strip().splitlines()
+        err = said[-1] if p.returncode and said else ""
         return summ, curve, wall, err
 
 
