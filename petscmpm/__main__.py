@@ -8,6 +8,15 @@ import sys
 
 def main(argv=None) -> int:
     argv = list(sys.argv if argv is None else argv)
+    from petscmpm.cmdline import check_argv
+
+    why = check_argv(argv)  # PETSc would crash, trace back or ignore these
+    if why:
+        from mpi4py import MPI
+
+        if MPI.COMM_WORLD.Get_rank() == 0:
+            print(f"petscmpm: error: {why}", flush=True)
+        return 1
     import petsc4py
 
     # -help is answered by petscmpm itself (PETSc would print its own help on object set-up)
@@ -34,15 +43,36 @@ def main(argv=None) -> int:
         sim.stop_flag = _stop_on_signals()
         summary = sim.run()
         if summary["status"] == "interrupted":
-            return 130
+            return 128 + sim.stop_flag[0]  # the shell's code for death by that signal
     except UserError as err:
         PETSc.Sys.Print(f"petscmpm: error: {err}")
-        # the error said it all: keep PETSc from listing the options the run never reached
-        db = PETSc.Options()
-        for name in db.getAll():
-            db.hasName(name)
+        _quiet_unused(PETSc)
         return 1
+    except Exception as err:  # a bug, not bad input: one line, and no rank left waiting
+        return _internal_error(err, PETSc)
     return 0
+
+
+def _quiet_unused(PETSc):
+    """The error said it all: keep PETSc from listing the options the run never reached."""
+    db = PETSc.Options()
+    for name in db.getAll():
+        db.hasName(name)
+
+
+def _internal_error(err, PETSc):
+    import traceback
+
+    comm = PETSc.COMM_WORLD.tompi4py()
+    if PETSc.Options().getBool("mpm_debug", False):
+        traceback.print_exc()
+    print(f"petscmpm: internal error on rank {comm.Get_rank()}: {type(err).__name__}: "
+          f"{str(err).splitlines()[0] if str(err) else ''} (-mpm_debug prints the traceback)",
+          flush=True)
+    _quiet_unused(PETSc)
+    if comm.Get_size() > 1:  # the other ranks may wait in a collective call
+        comm.Abort(2)
+    return 2
 
 
 def _stop_on_signals():
@@ -55,7 +85,7 @@ def _stop_on_signals():
     def handler(signum, frame):
         if flag[0] and signum == signal.SIGINT:
             raise KeyboardInterrupt
-        flag[0] = 1
+        flag[0] = int(signum)
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, handler)

@@ -34,8 +34,15 @@ class Grid:
         self.ncells = tuple(int(n) for n in ncells)
         self.nnodes = tuple(n + 1 for n in self.ncells)
         self.stencil_width = int(stencil_width)
+        procs = proc_layout(self.nnodes, comm.getSize(), self.stencil_width)
+        if procs is None:  # PETSc would fail on some ranks only (a hang on the others)
+            raise UserError(
+                f"option -mpm_h: value {h!r} is not allowed on {comm.getSize()} ranks; the grid "
+                f"has {' x '.join(map(str, self.nnodes))} nodes and a direction split over "
+                f"several ranks needs at least {self.stencil_width} nodes per rank (the shape's "
+                "stencil): use a smaller -mpm_h or fewer ranks")
         self.da = PETSc.DMDA().create(
-            dim=dim, dof=dim, sizes=self.nnodes,
+            dim=dim, dof=dim, sizes=self.nnodes, proc_sizes=procs,
             boundary_type=(PETSc.DM.BoundaryType.NONE,) * dim,
             stencil_type=PETSc.DMDA.StencilType.BOX,
             stencil_width=self.stencil_width, comm=comm)
@@ -135,3 +142,29 @@ class Grid:
         """Cell index per particle (n, dim); a point on the upper face belongs to the last cell."""
         c = np.floor((x - self.lo) / self.h).astype(np.int64)
         return np.clip(c, 0, np.array(self.ncells, dtype=np.int64) - 1)
+
+
+def proc_layout(nnodes, size, stencil):
+    """Ranks per direction for the DMDA: PETSc's own choice (2D: m = round(sqrt(M size / N))
+    lowered to a divisor of size, swapped with n when M > N and m < n) when every rank then
+    owns at least ``stencil`` nodes in each direction split over several ranks, else the
+    squarest layout that does, else None."""
+    need = max(stencil, 1)
+
+    def fits(p):  # PETSc's rule: a direction split over q > 1 ranks needs n/q >= s
+        return all(q == 1 or n // q >= need for n, q in zip(nnodes, p, strict=True))
+
+    if len(nnodes) == 1:
+        return (size,) if fits((size,)) else None
+    M, N = nnodes
+    m = max(int(0.5 + (M * size / N) ** 0.5), 1)
+    while size % m:
+        m -= 1
+    n = size // m
+    if M > N and m < n:  # as PETSc's DMSetUp_DA_2D does
+        m, n = n, m
+    if fits((m, n)):
+        return (m, n)
+    options = [(q, size // q) for q in range(1, size + 1) if size % q == 0]
+    ok = [p for p in options if fits(p)]
+    return min(ok, key=lambda p: abs(M / p[0] - N / p[1])) if ok else None

@@ -14,14 +14,22 @@ from dataclasses import dataclass, field
 
 from petscmpm.errors import OptionError, UserError
 
-# PETSc's own option families that a run may legitimately carry (logging, viewers,
-# options-file handling ...).  Solver families (snes_, ksp_, pc_) are allowed only when
-# the chosen stepper owns a solver: see OptionReader.check_left.
-PETSC_GENERAL_PREFIXES = (
-    "options_", "log", "malloc", "info", "help", "on_error", "no_signal_handler",
-    "fp_trap", "mpi_", "memory_", "objects_", "check_", "viewer_", "use_gpu_aware_mpi",
-    "start_in_debugger", "debugger", "petsc_", "skip_petscrc", "history", "python",
-)
+# PETSc's own general options a run may legitimately carry (logging, debugging,
+# options-file handling), by exact name: a typo of one (-log_veiw) is an unknown option.
+# Solver families (snes_, ksp_, pc_) are allowed only when the chosen stepper owns a
+# solver: see OptionReader.check_left.
+PETSC_GENERAL_OPTIONS = frozenset((
+    "options_file", "options_file_yaml", "options_left", "options_monitor", "options_view",
+    "options_monitor_cancel", "log_view", "log_view_memory", "log_view_gpu_time", "log_all",
+    "log_trace", "log_exclude", "log_sync", "log_mpe", "log_perfstubs", "info",
+    "info_exclude", "malloc_debug", "malloc_dump", "malloc_view", "malloc_test",
+    "malloc_coalesce", "malloc_hbw", "malloc_requested_size", "memory_view",
+    "memory_view_stack", "objects_dump", "on_error_abort", "on_error_attach_debugger",
+    "on_error_emacs", "on_error_mpiabort", "no_signal_handler", "fp_trap", "fp_trap_off",
+    "check_pointer_intensity", "start_in_debugger", "stop_for_debugger", "debugger_ranks",
+    "debugger_pause", "debugger_nodes", "skip_petscrc", "history", "use_gpu_aware_mpi",
+    "petsc_ci", "mpi_linear_solver_server", "viewer_binary_skip_info", "help", "version",
+))
 PETSC_SOLVER_PREFIXES = ("snes_", "ksp_", "pc_", "mat_", "sub_", "mg_", "fieldsplit_",
                          "redundant_")
 
@@ -132,32 +140,39 @@ class OptionReader:
         return bool(self.database.hasName(name))
 
     def check_left(self) -> None:
-        """Refuse options that nothing read: unknown names, or options this run does not use."""
+        """Refuse options that nothing read: unknown names, or options this run does not
+        use — all of them in one line."""
         early = self.stage_mode == "early"
-        for name, raw in self.database.getAll().items():
-            if name in self.used:
+        problems = []
+        for name, raw in sorted(self.database.getAll().items()):
+            if name in self.used or name in PETSC_GENERAL_OPTIONS:
                 continue
+            shown = f"-{name}" + (f" {raw}" if raw not in (None, "") else "")
             if any(name.startswith(p) for p in self.prefixes):
                 if name in self.declared or name in self.known_elsewhere \
                         or self._another_materials(name):
-                    if early:
-                        continue  # a later stage may read it
-                    raise UserError(f"option -{name} {raw}: not used by this run "
-                                    "(another choice of method or case makes it meaningful)")
-                # body options: the body's own (-body_NAME_*); else the family's (-mpm_*)
-                head = "_".join(name.split("_")[:2]) + "_" if name.startswith("body_") \
-                    else name.split("_")[0] + "_"
-                near = sorted(n for n in self.declared if n.startswith(head))
-                hint = f"; known options with this prefix: -{' -'.join(near)}" if near else ""
-                raise UserError(f"option -{name} {raw}: unknown option{hint} (see -help)")
-            if name.startswith(PETSC_GENERAL_PREFIXES):
+                    if not early:  # else a later stage may read it
+                        problems.append(f"option {shown}: not used by this run (another "
+                                        "choice of method or case makes it meaningful)")
+                    continue
+                problems.append(f"option {shown}: unknown option{self._suggest(name)}")
                 continue
             if name.startswith(PETSC_SOLVER_PREFIXES):
-                if self.solver_allowed or early:
-                    continue
-                raise UserError(f"option -{name} {raw}: not used by this run "
-                                "(the chosen stepper has no SNES/KSP solver)")
-            raise UserError(f"option -{name} {raw}: unknown option (see -help)")
+                if not (self.solver_allowed or early):
+                    problems.append(f"option {shown}: not used by this run (the chosen "
+                                    "stepper has no SNES/KSP solver)")
+                continue
+            problems.append(f"option {shown}: unknown option{self._suggest(name)}")
+        if problems:
+            raise UserError("; ".join(problems) + " (see -help)")
+
+    def _suggest(self, name):
+        """'; did you mean -X?' for the nearest known name, if one is near."""
+        import difflib
+
+        names = set(self.declared) | set(self.known_elsewhere) | PETSC_GENERAL_OPTIONS
+        near = difflib.get_close_matches(name, sorted(names), n=1, cutoff=0.75)
+        return f"; did you mean -{near[0]}?" if near else ""
 
     def _another_materials(self, name):
         """-body_NAME_X where -mpm_X is a parameter of some material (another body's or

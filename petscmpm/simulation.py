@@ -8,6 +8,7 @@ The time loop (``run``) reads as the MPM pipeline:
 from __future__ import annotations
 
 import json
+import os
 import time as wallclock
 
 import numpy as np
@@ -53,6 +54,8 @@ def core_options(registry):
         Option("mpm_energy_interval", "int", 1, "steps between rows of -mpm_energy_file",
                minimum=1),
         Option("mpm_summary", "string", "", "write a JSON run summary to this file"),
+        Option("mpm_debug", "bool", False, "print the Python traceback of an internal error "
+               "(bad input is always one line)"),
         Option("mpm_output", "string", "", "output file stem: STEM.h5 + STEM.xdmf "
                "(empty = no output)"),
         Option("mpm_output_interval", "int", 0, "write output every K steps (0 = first and "
@@ -122,6 +125,11 @@ class Simulation:
         self.energy_file = get("mpm_energy_file")
         self.energy_every = get("mpm_energy_interval") if self.energy_file else 0
         self.summary_file = get("mpm_summary")
+        get("mpm_debug")  # read by the command line's handler of internal errors
+        self._check_paths({"mpm_summary": self.summary_file, "mpm_energy_file": self.energy_file,
+                           "mpm_output": get("mpm_output") and get("mpm_output") + ".h5",
+                           "mpm_checkpoint": get("mpm_checkpoint")
+                           and get("mpm_checkpoint") + "-0.h5"})
 
         bcs = dict(self.case.boundary_conditions())
         for f in FACES[: 2 * self.dim]:
@@ -172,11 +180,17 @@ class Simulation:
 
         from petscmpm.io.xdmf import OutputWriter  # h5py only when output is used
         stem = get("mpm_output")
-        self.output_interval = get("mpm_output_interval")
-        names = [s for s in get("mpm_output_fields").split(",") if s]
+        # without an output file, its interval and fields mean nothing: left unread, they
+        # are refused as unused options
+        self.output_interval = get("mpm_output_interval") if stem else 0
+        names = [s for s in get("mpm_output_fields").split(",") if s] if stem else []
         if self.particles.has("body") and not reader.is_set("mpm_output_fields"):
             names.append("body")
-        for s in names:
+        for k, s in enumerate(names):
+            if s in ("x", "id") or s in names[:k]:
+                raise UserError(f"option -mpm_output_fields: value {get('mpm_output_fields')!r} "
+                                f"is not allowed; {s!r} is "
+                                + ("written always" if s in ("x", "id") else "named twice"))
             if s not in self.particles.fields:
                 raise UserError(f"option -mpm_output_fields: value {s!r} is not allowed; "
                                 f"fields of this run: {','.join(sorted(self.particles.fields))}")
@@ -336,6 +350,36 @@ class Simulation:
             raise
         return self._finish(t0, loop_start, "finished")
 
+    def _check_paths(self, paths):
+        """Every output file can be written: its folder exists (made if missing) and takes a
+        file of that name.  Checked on rank 0, which writes them, and told to every rank
+        before the first step (a bad path found at the end would lose the run, or hang
+        the ranks that do not write)."""
+        why = None
+        if self.mpi.rank == 0:
+            for opt, path in paths.items():
+                if not path:
+                    continue
+                folder = os.path.dirname(os.path.abspath(path))
+                try:
+                    os.makedirs(folder, exist_ok=True)
+                    probe = os.path.join(folder, f".petscmpm-probe-{os.getpid()}")
+                    with open(probe, "w"):
+                        pass
+                    os.remove(probe)
+                    if len(os.path.basename(path)) > 255:
+                        raise OSError(36, "file name too long")
+                    if os.path.isdir(path):
+                        raise OSError(21, "it is a directory")
+                except OSError as e:
+                    value = {"mpm_output": path[:-3], "mpm_checkpoint": path[:-5]}.get(opt, path)
+                    why = (f"option -{opt}: value {value!r} is not allowed; it cannot be "
+                           f"written ({e.strerror or e})")
+                    break
+        why = self.mpi.bcast(why)
+        if why:
+            raise UserError(why)
+
     def _progress(self, dt, t_wall0, t_sim0):
         """The progress line: step, time, share of the final time, wall rate, ETA, energies
         (E_total = E_kin + E_strain - W_ext: constant in a conservative run)."""
@@ -394,6 +438,8 @@ class Simulation:
         }
         if reason is not None:
             self.summary["reason"] = reason
+        if self.writer is not None:
+            self.writer.mark(status, reason)
         t_err = wallclock.perf_counter()
         errors = self.case.errors(self, self.time) if status == "finished" else None
         if errors is not None:

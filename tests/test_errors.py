@@ -100,8 +100,10 @@ def test_a_failed_run_still_writes_its_summary_and_progress_has_an_eta():
 
 def test_a_signal_stops_the_run_at_a_step_with_summary_and_checkpoint():
     # Claim: SIGTERM to a 2-rank run (mpiexec forwards it) stops it at the next step
-    # boundary on both ranks: the summary says 'interrupted' with the step, the checkpoint
-    # of that step is readable, and -mpm_monitor_seconds printed progress lines by wall time.
+    # boundary on both ranks with exit code 143 (128 + SIGTERM): the summary says
+    # 'interrupted' with the step, the checkpoint of that step is readable, the output is
+    # marked incomplete (HDF5 attribute, XDMF comment) and still readable, and
+    # -mpm_monitor_seconds printed progress lines by wall time.
     import json
     import os
     import signal
@@ -117,7 +119,8 @@ def test_a_signal_stops_the_run_at_a_step_with_summary_and_checkpoint():
         js, ck = os.path.join(d, "s.json"), os.path.join(d, "ck")
         cmd = ["mpiexec", "-n", "2", PYTHON, "-m", "petscmpm", *CASE, "-mpm_final_time",
                "1e3", "-mpm_monitor_seconds", "0.2", "-mpm_summary", js, "-mpm_checkpoint",
-               ck, "-mpm_checkpoint_interval", "100000"]
+               ck, "-mpm_checkpoint_interval", "100000", "-mpm_output", os.path.join(d, "o"),
+               "-mpm_output_interval", "50"]
         p = subprocess.Popen(cmd, cwd=ROOT, env=clean_env(), stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
         lines = []
@@ -132,7 +135,66 @@ def test_a_signal_stops_the_run_at_a_step_with_summary_and_checkpoint():
 
         path = f"{ck}-{n}.h5"
         readable = os.path.exists(path) and "particles" in h5py.File(path, "r")
-        ok = (s.get("status") == "interrupted" and f"at step {n}" in s.get("reason", "")
-              and readable and len([x for x in lines if "ETA" in x]) >= 2)
-        info = ("".join(lines[-3:]) + out[-500:] + err[-500:], s.get("status"), path)
+        with h5py.File(os.path.join(d, "o.h5"), "r") as f:
+            marked = f.attrs["complete"] == 0 and "interrupted" in str(f.attrs["status"])
+            outputs = len(f["particles"])
+        with open(os.path.join(d, "o.xdmf")) as fh:
+            marked &= "incomplete output (interrupted" in fh.read()
+        ok = (p.returncode == 143 and s.get("status") == "interrupted"
+              and f"at step {n}" in s.get("reason", "") and readable and marked
+              and outputs >= 1 and len([x for x in lines if "ETA" in x]) >= 2)
+        info = ("".join(lines[-3:]) + out[-500:] + err[-500:], p.returncode, s.get("status"),
+                path)
     assert all_true(COMM.bcast(ok, root=0)), info
+
+
+BAD_FILES = {"self.opts": b"-options_file {tmp}/self.opts\n-mpm_h 0.1\n",
+             "bom.opts": b"\xef\xbb\xbf-mpm_h 0.1\n", "next.opts": b"-mpm_h\n0.1\n",
+             "nul.opts": b"-mpm_h 0.1\0\n", "latin.opts": b"-mpm_output caf\xe9\n",
+             "quote.opts": b'-mpm_output "x\n'}
+
+
+@pytest.mark.parametrize("extra,ranks,expect", [
+    (["-options_file", "{tmp}/self.opts"], 2, "includes itself"),
+    (["-options_file", "{tmp}/bom.opts"], 1, "byte-order mark"),
+    (["-options_file", "{tmp}/next.opts"], 2, "line 2 starts with '0.1'"),
+    (["-options_file", "{tmp}/nul.opts"], 1, "not a text file"),
+    (["-options_file", "{tmp}/latin.opts"], 1, "line 1 is not UTF-8"),
+    (["-options_file", "{tmp}/quote.opts"], 1, "unterminated quote"),
+    (["-options_file", "{tmp}"], 2, "is a directory"),
+    (["-options_file", "{tmp}/missing.opts"], 1, "no such file"),
+    (["--mpm_h", "1"], 2, "option --mpm_h: not allowed; PETSc options take one dash"),
+    (["stray"], 1, "value 'stray' is not allowed"),
+    (["-log_veiw"], 2, "option -log_veiw: unknown option; did you mean -log_view?"),
+    (["-mpm_shapee", "cpdi1"], 1, "did you mean -mpm_shape?"),
+    (["-mpm_ouptut", "x", "-mpm_cfll", "0.5"], 2,
+     "did you mean -mpm_cfl?; option -mpm_ouptut x: unknown option; did you mean -mpm_output?"),
+    (["-mpm_h", "0.5", "-mpm_shape", "bspline3"], 2, "option -mpm_h: value 0.5 is not allowed "
+     "on 2 ranks"),
+    (["-mpm_output", "/proc/petscmpm/x"], 2, "option -mpm_output: value '/proc/petscmpm/x' is "
+     "not allowed; it cannot be written"),
+    (["-mpm_summary", "{tmp}"], 2, "it cannot be written (it is a directory)"),
+    (["-mpm_output", "{tmp}/o", "-mpm_output_fields", "v,v"], 2, "'v' is named twice"),
+    (["-mpm_output", "{tmp}/o", "-mpm_output_fields", "id"], 1, "'id' is written always"),
+    (["-mpm_output_interval", "5"], 1, "option -mpm_output_interval 5: not used by this run"),
+])
+def test_hostile_input_is_one_line_on_every_rank_count(extra, ranks, expect):
+    # Claim (issue 19's classes): bad options files, words PETSc would ignore, typos (with
+    # the nearest known name), a grid too small for the ranks, unwritable outputs and
+    # meaningless output options all stop with exit code 1 and one 'petscmpm: error:' line
+    # printed once, without a traceback or a hang (run_child's timeout).
+    import os
+    import tempfile
+
+    from mpmtest import COMM
+
+    tmp = COMM.bcast(tempfile.mkdtemp(prefix="petscmpm-bad-") if COMM.rank == 0 else None)
+    if COMM.rank == 0:
+        for name, data in BAD_FILES.items():
+            with open(os.path.join(tmp, name), "wb") as fh:
+                fh.write(data.replace(b"{tmp}", tmp.encode()))
+    rc, out, err = _run([w.replace("{tmp}", tmp) for w in extra], ranks)
+    lines = [ln for ln in (out + err).splitlines() if "error" in ln.lower()]
+    ok = (rc == 1 and len(lines) == 1 and lines[0].startswith("petscmpm: error:")
+          and expect in lines[0] and "Traceback" not in out + err)
+    assert all_true(ok), (rc, out[-2000:], err[-2000:])

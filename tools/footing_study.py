@@ -30,7 +30,7 @@ def run(opts, extra, ranks):
     with tempfile.TemporaryDirectory() as d:
         js, cv = os.path.join(d, "s.json"), os.path.join(d, "c.csv")
         cmd = ["mpiexec", "-n", str(ranks), sys.executable, "-m", "petscmpm", "-options_file",
-               opts, "-mpm_output_interval", "0", *extra, "-mpm_summary", js,
+               opts, *extra, "-mpm_summary", js,
                "-footing_curve_file", cv]
         t0 = time.perf_counter()
         p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)

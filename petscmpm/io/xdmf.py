@@ -90,7 +90,28 @@ class OutputWriter:
                 f.attrs["grid_lo"] = np.asarray(sim.grid.lo, dtype=float)
                 f.attrs["grid_h"] = float(sim.grid.h)
                 f.attrs["grid_nnodes"] = np.asarray(sim.grid.nnodes, dtype=np.int64)
+        self.incomplete = "running"  # until the run finishes: see mark()
+        self._set_complete()
         sim.mpi.Barrier()
+
+    def mark(self, status, reason=None):
+        """Record how the run ended: the HDF5 attribute ``complete`` (1 only for a finished
+        run) with ``status`` and the reason, and an XDMF comment when it did not finish, so
+        that a killed or failed run never looks finished.  Collective."""
+        self.incomplete = None if status == "finished" else f"{status}: {reason or ''}"
+        self._set_complete()
+        if self.sim.mpi.rank == 0 and self.steps:
+            self._write_index()
+        self.sim.mpi.Barrier()
+
+    def _set_complete(self):
+        if self.sim.mpi.rank != 0 or not os.path.isfile(self.h5name):
+            return
+        import h5py
+
+        with h5py.File(self.h5name, "a") as f:
+            f.attrs["complete"] = int(self.incomplete is None)
+            f.attrs["status"] = "finished" if self.incomplete is None else self.incomplete
 
     def resume(self, step):
         """Continue the file of an interrupted run: keep its outputs before ``step`` (the
@@ -110,6 +131,8 @@ class OutputWriter:
                     gp = f["particles"][key]
                     kept.append((int(key), float(gp.attrs["time"]), gp["points"].shape[0]))
             self.steps = kept
+        self.incomplete = "running"
+        self._set_complete()
         sim.mpi.Barrier()
 
     def _grid_fields(self):
@@ -200,8 +223,10 @@ class OutputWriter:
                       + self._attr(f"{h5}:/grid/{key}/velocity", "velocity", (nn, 3), "Node"))
             ggrids.append(f'<Grid Name="grid_{key}" GridType="Uniform"><Time Value="{time!r}"/>'
                           f"{gtopo}{ggeom}{gattrs}</Grid>")
+        note = "" if self.incomplete is None else \
+            f"<!-- incomplete output ({self.incomplete.replace('--', '- -')}) -->\n"
         for suffix, name, grids in (("", "particles", pgrids), ("_grid", "grid", ggrids)):
-            text = ('<?xml version="1.0" ?>\n<Xdmf Version="3.0"><Domain>\n'
+            text = ('<?xml version="1.0" ?>\n' + note + '<Xdmf Version="3.0"><Domain>\n'
                     f'<Grid Name="{name}" GridType="Collection" CollectionType="Temporal">\n'
                     + "\n".join(grids) + "\n</Grid>\n</Domain></Xdmf>\n")
             tmp = self.stem + suffix + ".xdmf.tmp"
