@@ -110,6 +110,7 @@ class Simulation:
                 reader, self.dim, self.case.material_parameters())
         self.final_time = get("mpm_final_time")
         self.max_steps = get("mpm_max_steps")
+        self.max_steps_given = reader.is_set("mpm_max_steps")  # a deliberate cut-off
         gravity = self.case.gravity()
         if gravity is None:
             gravity = get("mpm_gravity") or (0.0,) * self.dim
@@ -141,6 +142,7 @@ class Simulation:
         stencil = self.shape.stencil_width
         if hasattr(stepper_cls, "grid_stencil"):
             stencil = max(stencil, stepper_cls.grid_stencil(reader, self.shape))
+        _check_memory(lo, hi, self.h, self.ppc, self.dim)
         self.grid = Grid(self.comm, self.dim, lo, hi, self.h, stencil, bcs)
 
         self.stepper = stepper_cls(reader, self)
@@ -303,6 +305,7 @@ class Simulation:
                     f"({self.shape_name}, {self.material.name}), {self.comm.getSize()} ranks")
         if self.writer and self.restarted:
             self.writer.resume(self.step_count)
+        self._check_start()
         self._write_output()
         self._energy_row(open_file=not self.restarted)
         loop_start = None
@@ -349,6 +352,32 @@ class Simulation:
             self._finish(t0, loop_start, "failed", str(err))
             raise
         return self._finish(t0, loop_start, "finished")
+
+    def _check_start(self):
+        """What would make the run finish without doing anything meaningful: a wave speed
+        that is not finite (E or density out of any range), or a mass tolerance that leaves
+        no grid node active.  Collective."""
+        c = self.material.wave_speed()
+        if not (np.isfinite(c) and c > 0):
+            E = getattr(self.material, "E", float("nan"))
+            rho = getattr(self.material, "density", float("nan"))
+            raise UserError(f"option -mpm_E: value {E:g} is not allowed with -mpm_density "
+                            f"{rho:g}; the P-wave speed {c:g} m/s is not a positive finite "
+                            "number")
+        if hasattr(self.stepper, "stable_dt") and self.final_time > self.time:
+            dt = self.stepper.next_dt(self, self.final_time - self.time)
+            steps = (self.final_time - self.time) / dt
+            if steps > self.max_steps and not self.max_steps_given:
+                raise UserError(f"option -mpm_final_time: value {self.final_time:g} is not "
+                                f"allowed; at dt = {dt:.3g} s it needs {steps:.3g} steps, more "
+                                f"than -mpm_max_steps {self.max_steps} (check -mpm_E, "
+                                "-mpm_h and -mpm_dt)")
+        m = self.map_to_grid()[:, 0]
+        heaviest = self.mpi.allreduce(float(m.max(initial=0.0)), op=_max())
+        if self.particles.global_size and heaviest <= self.mass_tol:
+            raise UserError(f"option -mpm_mass_tol: value {self.mass_tol_fraction:g} is not "
+                            f"allowed; it leaves no grid node active (heaviest node "
+                            f"{heaviest:.3g} kg, tolerance {self.mass_tol:.3g} kg)")
 
     def _check_paths(self, paths):
         """Every output file can be written: its folder exists (made if missing) and takes a
@@ -518,6 +547,26 @@ def _truncate_csv(path, step, mpi):
     keep = lines[:1] + [ln for ln in lines[1:] if float(ln.split(",", 1)[0]) < step]
     with open(path, "w") as fh:
         fh.writelines(keep)
+
+
+def _check_memory(lo, hi, h, ppc, dim):
+    """Refuse a grid that cannot fit in this machine's memory before allocating it: about
+    1 kB per node (grid vectors of several layouts, ghosts, the Jacobian's row) and 1 kB per
+    particle (its fields and shape cache), at most ppc^dim particles per cell."""
+    span = (np.asarray(hi, float) - np.asarray(lo, float)) / h
+    if not np.all(np.isfinite(span)):
+        return
+    nodes = float(np.prod(np.floor(span) + 1))
+    parts = float(np.prod(np.floor(span))) * ppc ** dim
+    need = 1e3 * (nodes + parts)
+    try:
+        have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError):
+        return
+    if need > have:
+        raise UserError(f"option -mpm_h: value {h:g} is not allowed; {nodes:.3g} grid nodes and "
+                        f"up to {parts:.3g} particles need about {need / 2**30:.3g} GiB, more "
+                        f"than this machine's {have / 2**30:.3g} GiB")
 
 
 def _max():

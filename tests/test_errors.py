@@ -177,6 +177,10 @@ BAD_FILES = {"self.opts": b"-options_file {tmp}/self.opts\n-mpm_h 0.1\n",
     (["-mpm_output", "{tmp}/o", "-mpm_output_fields", "v,v"], 2, "'v' is named twice"),
     (["-mpm_output", "{tmp}/o", "-mpm_output_fields", "id"], 1, "'id' is written always"),
     (["-mpm_output_interval", "5"], 1, "option -mpm_output_interval 5: not used by this run"),
+    (["-mpm_h", "1e-9"], 2, "option -mpm_h: value 1e-09 is not allowed; 1e+09 grid nodes"),
+    (["-mpm_E", "1e300"], 2, "option -mpm_final_time: value 0.02 is not allowed; at dt ="),
+    (["-mpm_mass_tol", "1e30"], 2, "option -mpm_mass_tol: value 1e+30 is not allowed; it "
+     "leaves no grid node active"),
 ])
 def test_hostile_input_is_one_line_on_every_rank_count(extra, ranks, expect):
     # Claim (issue 19's classes): bad options files, words PETSc would ignore, typos (with
