@@ -70,11 +70,38 @@ def markdown(reader) -> str:
         o = reader.declared[name]
         d = ",".join(map(repr, o.default)) if isinstance(o.default, tuple) else o.default
         lines.append(f"| `-{name}` | `{d}` | {o.help} | {o.allowed().removeprefix('allowed: ')} |")
-    lines += ["", "PETSc's own general options (`-options_file`, `-log_view`, `-malloc_*`, "
-              "`-info`, "
-              "...) pass through; solver options (`-snes_*`, `-ksp_*`, `-pc_*`, `-mat_*`) are "
-              "accepted only when the chosen stepper owns a solver; anything else is refused "
-              "as unknown."]
+    lines += ["", "PETSc's own general options (`-options_file`, `-log_view`, `-malloc_debug`, "
+              "`-info`, ...) pass through by their exact names; solver options (`-snes_*`, "
+              "`-ksp_*`, `-pc_*`, `-mat_*`, `-redundant_*`) are accepted only when the chosen "
+              "stepper owns a solver; anything else is refused as unknown, with the nearest "
+              "known name.", "",
+              "## Errors, interruptions and exit codes", "",
+              "* **Bad input** (an option, a value, a combination, an options file, an output "
+              "path) stops the run before its first step with exit code 1 and one line "
+              "`petscmpm: error: option -NAME: value V is not allowed; ...` printed once, by "
+              "rank 0, on every rank count; every unknown or unused option is named in that "
+              "one line.  The command line and its options files are checked before PETSc "
+              "reads them (a file that includes itself, a byte-order mark, a NUL byte, "
+              "non-UTF-8 text, an unterminated quote, a value on the next line, `--name`, "
+              "stray words).  Checked up front: the grid against the rank count and the "
+              "shape's stencil, the memory the grid and particles need, that every output "
+              "file can be written, that the run can reach `-mpm_final_time` within "
+              "`-mpm_max_steps`, that some grid node is active.",
+              "* **A run that goes wrong** (a particle leaves the grid, a non-finite stress, a "
+              "CFL violation, a Newton solve that does not converge) stops on every rank with "
+              "exit code 1, one line naming the step, time and particle, and still writes "
+              "its summary with `\"status\": \"failed\"` and the reason.",
+              "* **SIGINT / SIGTERM** (Ctrl-C, a batch system's limit) stop the run at the "
+              "next step boundary on every rank: output and checkpoint of that step, summary "
+              "`\"status\": \"interrupted\"`, exit code 128 + the signal (130, 143).  A "
+              "second Ctrl-C stops at once.",
+              "* **Output of a run that did not finish** is marked: the HDF5 attribute "
+              "`complete` is 0 (1 only after a finished run; `status` says why) and the XDMF "
+              "files start with an `incomplete output` comment.  Checkpoints are written "
+              "atomically: a killed run leaves its last complete one.",
+              "* **An internal error** (a bug, not bad input) prints one line `petscmpm: "
+              "internal error on rank R: ...`, exits with code 2 and aborts the other ranks "
+              "(no hang); `-mpm_debug` adds the traceback."]
     return "\n".join(lines) + "\n"
 
 
