@@ -107,8 +107,8 @@ def _figures(curves, rows):
                                                             "mohr_coulomb"):
             c = curves[("mc", label)]
             if c.size:
-                axes[1].plot(c[:, 2], c[:, 3] / 1e3, lw=0.8, label=f"ψ {label}" if k
-                             else "ψ = φ (associated)")
+                axes[1].plot(c[:, 2], c[:, 3] / 1e3, lw=0.8, label=label.replace("psi", "ψ")
+                             if k else "ψ = φ (associated)")
         axes[1].axhline(150.7, color="k", ls="--", lw=0.8, label="c N_c = 150.7 kPa")
         axes[1].axvspan(0.10, 0.15, color="0.9")
         axes[1].set_xlabel("settlement / B")
