@@ -21,8 +21,10 @@ from petscmpm.particles import REAL
 
 OPTIONS = (
     Option("bar_length", "real", 1.0, "bar length L [m]", minimum=0.0, strict_min=True),
-    Option("bar_traction", "real", 1.0, "compressive traction on the right end [Pa]"),
-    Option("bar_release", "real", 0.5, "release time as a fraction of L/c", minimum=0.0),
+    Option("bar_traction", "real", 1.0, "compressive traction on the right end [Pa]",
+           minimum=0.0, strict_min=True),
+    Option("bar_release", "real", 0.5, "release time as a fraction of L/c", minimum=0.0,
+           strict_min=True),
 )
 
 
