@@ -43,6 +43,8 @@ def main(argv=None) -> int:
         sim.stop_flag = _stop_on_signals()
         summary = sim.run()
         if summary["status"] == "interrupted":
+            if sim.stop_flag[0] == 15 and _under_mpiexec():
+                _die_by(sim.stop_flag[0], PETSc)
             return 128 + sim.stop_flag[0]  # the shell's code for death by that signal
     except UserError as err:
         PETSc.Sys.Print(f"petscmpm: error: {err}")
@@ -73,6 +75,21 @@ def _internal_error(err, PETSc):
     if comm.Get_size() > 1:  # the other ranks may wait in a collective call
         comm.Abort(2)
     return 2
+
+
+def _under_mpiexec():
+    return any(k.startswith(("PMI_", "HYDRA_")) for k in os.environ)
+
+
+def _die_by(signum, PETSc):
+    """End as killed by ``signum`` once everything is written: MPICH's mpiexec reports the
+    SIGTERM it forwarded as success when the ranks exit normally (it reports SIGINT's 130)."""
+    import signal
+
+    PETSc.COMM_WORLD.barrier()
+    sys.stdout.flush()
+    signal.signal(signum, signal.SIG_DFL)
+    os.kill(os.getpid(), signum)
 
 
 def _stop_on_signals():
