@@ -50,12 +50,7 @@ def test_meshio_reads_the_particle_and_grid_series():
     # positions come per step, ids are integers, and the last count is the summary's.
     import meshio
 
-    tmp = COMM.bcast(tempfile.mkdtemp(prefix="petscmpm-mio-") if COMM.rank == 0 else None)
-    stem = os.path.join(tmp, "cut")
-    opts = read_opts_file("scene_layers.opts")
-    opts.update({"mpm_monitor": 0, "mpm_output": stem, "mpm_output_interval": 40,
-                 "mpm_final_time": 0.02})
-    sim = run_case(opts)
+    sim, stem = _layers_with_output("petscmpm-mio-")
     ok = True
     if COMM.rank == 0:
         with h5py.File(stem + ".h5", "r") as f, \
@@ -80,6 +75,16 @@ def test_meshio_reads_the_particle_and_grid_series():
     assert all_true(ok)
 
 
+def _layers_with_output(prefix):
+    """The two-body K0 scene on 2 ranks with output every 40 steps: (sim, output stem)."""
+    tmp = COMM.bcast(tempfile.mkdtemp(prefix=prefix) if COMM.rank == 0 else None)
+    stem = os.path.join(tmp, "lay")
+    opts = read_opts_file("scene_layers.opts")
+    opts.update({"mpm_monitor": 0, "mpm_output": stem, "mpm_output_interval": 40,
+                 "mpm_final_time": 0.02})
+    return run_case(opts), stem
+
+
 def test_convert_writes_vtu_files_meshio_reads_back():
     # Claim: python -m petscmpm.convert turns a 2-rank scene's output into one VTU per
     # output step (and a .pvd series) that meshio reads with every particle, every field
@@ -89,12 +94,7 @@ def test_convert_writes_vtu_files_meshio_reads_back():
 
     from petscmpm.convert import convert
 
-    tmp = COMM.bcast(tempfile.mkdtemp(prefix="petscmpm-cv-") if COMM.rank == 0 else None)
-    stem = os.path.join(tmp, "lay")
-    opts = read_opts_file("scene_layers.opts")
-    opts.update({"mpm_monitor": 0, "mpm_output": stem, "mpm_output_interval": 40,
-                 "mpm_final_time": 0.02})
-    sim = run_case(opts)
+    sim, stem = _layers_with_output("petscmpm-cv-")
     n = sim.particles.global_size
     ok = True
     if COMM.rank == 0:
