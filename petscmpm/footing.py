@@ -143,6 +143,7 @@ class Footing(Scene):
         return geometry.Box(lo, hi)
 
     def after_setup(self, sim):
+        sim.check_paths({"footing_curve_file": self.curve_file})
         self.bc.region = self._footing_box(sim.h)
         self.t0 = sim.run_state.setdefault("footing_t0", sim.time)
         if np.any(np.asarray(sim.assembly.gravity) != 0.0):

@@ -111,6 +111,7 @@ class Scene(Case):
             from petscmpm.initial_stress import k0_stress
 
             k0_stress(sim, self.bodies)
+        sim.check_paths({"scene_reaction_file": self.reaction_file})
         regions.apply(sim, self.region_bcs, sim.time)
         self.excavation.maybe_apply(sim, sim.time)
         if self.reaction_file and sim.mpi.rank == 0 and not sim.continuing:

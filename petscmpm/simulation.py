@@ -127,7 +127,7 @@ class Simulation:
         self.energy_every = get("mpm_energy_interval") if self.energy_file else 0
         self.summary_file = get("mpm_summary")
         get("mpm_debug")  # read by the command line's handler of internal errors
-        self._check_paths({"mpm_summary": self.summary_file, "mpm_energy_file": self.energy_file,
+        self.check_paths({"mpm_summary": self.summary_file, "mpm_energy_file": self.energy_file,
                            "mpm_output": get("mpm_output") and get("mpm_output") + ".h5",
                            "mpm_checkpoint": get("mpm_checkpoint")
                            and get("mpm_checkpoint") + "-0.h5"})
@@ -379,7 +379,7 @@ class Simulation:
                             f"allowed; it leaves no grid node active (heaviest node "
                             f"{heaviest:.3g} kg, tolerance {self.mass_tol:.3g} kg)")
 
-    def _check_paths(self, paths):
+    def check_paths(self, paths):
         """Every output file can be written: its folder exists (made if missing) and takes a
         file of that name.  Checked on rank 0, which writes them, and told to every rank
         before the first step (a bad path found at the end would lose the run, or hang

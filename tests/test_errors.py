@@ -15,6 +15,15 @@ def _run(extra, ranks=1):
     return run_child(cmd)
 
 
+def _assert_one_error_line(rc, out, err, expect):
+    """Exit code 1, exactly one line with 'error' — 'petscmpm: error: ...' containing
+    ``expect`` — and no traceback."""
+    lines = [ln for ln in (out + err).splitlines() if "error" in ln.lower()]
+    ok = (rc == 1 and len(lines) == 1 and lines[0].startswith("petscmpm: error:")
+          and expect in lines[0] and "Traceback" not in out + err)
+    assert all_true(ok), (rc, out[-2000:], err[-2000:])
+
+
 @pytest.mark.parametrize("extra,ranks,expect", [
     (["-mpm_shap", "linear"], 1, "option -mpm_shap linear: unknown option"),
     (["-mpm_shape", "quadratic"], 1, "option -mpm_shape: value 'quadratic' is not allowed; "
@@ -43,10 +52,7 @@ def _run(extra, ranks=1):
 def test_bad_input_gives_one_named_line_and_no_traceback(extra, ranks, expect):
     # Claim: every such run stops with exit code 1 and exactly one 'petscmpm: error:' line
     # that names the option (or the particle and step), on 1 and on 2 ranks.
-    rc, out, err = _run(extra, ranks)
-    lines = [ln for ln in (out + err).splitlines() if "error" in ln.lower()]
-    ok = (rc == 1 and len(lines) == 1 and expect in lines[0] and "Traceback" not in out + err)
-    assert all_true(ok), (rc, out[-2000:], err[-2000:])
+    _assert_one_error_line(*_run(extra, ranks), expect)
 
 
 def test_help_lists_every_option_with_default():
@@ -198,8 +204,4 @@ def test_hostile_input_is_one_line_on_every_rank_count(extra, ranks, expect):
         for name, data in BAD_FILES.items():
             with open(os.path.join(tmp, name), "wb") as fh:
                 fh.write(data.replace(b"{tmp}", tmp.encode()))
-    rc, out, err = _run([w.replace("{tmp}", tmp) for w in extra], ranks)
-    lines = [ln for ln in (out + err).splitlines() if "error" in ln.lower()]
-    ok = (rc == 1 and len(lines) == 1 and lines[0].startswith("petscmpm: error:")
-          and expect in lines[0] and "Traceback" not in out + err)
-    assert all_true(ok), (rc, out[-2000:], err[-2000:])
+    _assert_one_error_line(*_run([w.replace("{tmp}", tmp) for w in extra], ranks), expect)

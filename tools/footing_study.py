@@ -81,6 +81,16 @@ def main():
     _figures(curves, rows)
 
 
+def _decorate(ax, closed_form, label, ylabel, title):
+    """A load-settlement panel: the closed form, the plateau window, labels."""
+    ax.axhline(closed_form, color="k", ls="--", lw=0.8, label=label)
+    ax.axvspan(0.10, 0.15, color="0.9")
+    ax.set_xlabel("settlement / B")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=7)
+
+
 def _figures(curves, rows):
     import matplotlib
 
@@ -96,12 +106,8 @@ def _figures(curves, rows):
             n, al = rest
             if al == "node" or n == 21:
                 axes[0].plot(c[:, 2], c[:, 3] / qa, lw=0.8, label=f"B/h = {n}, {al}")
-        axes[0].axhline(1.0, color="k", ls="--", lw=0.8, label="Prandtl (2 + π) s_u")
-        axes[0].axvspan(0.10, 0.15, color="0.9")
-        axes[0].set_xlabel("settlement / B")
-        axes[0].set_ylabel("q / ((2 + π) s_u)")
-        axes[0].set_title("Tresca, smooth footing")
-        axes[0].legend(fontsize=7)
+        _decorate(axes[0], 1.0, "Prandtl (2 + π) s_u", "q / ((2 + π) s_u)",
+                  "Tresca, smooth footing")
         axes[0].set_ylim(0, 1.6)
         for k, (_, label, _, _, _, _, _, _, _) in enumerate(r for r in rows if r[0] ==
                                                             "mohr_coulomb"):
@@ -109,12 +115,8 @@ def _figures(curves, rows):
             if c.size:
                 axes[1].plot(c[:, 2], c[:, 3] / 1e3, lw=0.8, label=label.replace("psi", "ψ")
                              if k else "ψ = φ (associated)")
-        axes[1].axhline(150.7, color="k", ls="--", lw=0.8, label="c N_c = 150.7 kPa")
-        axes[1].axvspan(0.10, 0.15, color="0.9")
-        axes[1].set_xlabel("settlement / B")
-        axes[1].set_ylabel("q [kPa]")
-        axes[1].set_title("Mohr-Coulomb c = 5 kPa, φ = 30°")
-        axes[1].legend(fontsize=7)
+        _decorate(axes[1], 150.7, "c N_c = 150.7 kPa", "q [kPa]",
+                  "Mohr-Coulomb c = 5 kPa, φ = 30°")
         fig.tight_layout()
         fig.savefig(os.path.join(ROOT, "docs/img/footing_curves.png"), dpi=110)
         fig, ax = plt.subplots(figsize=(5, 4))
