@@ -47,38 +47,48 @@ def locate_cells(x, lo, inv_h, cstart, cshape, cell):
     return bad
 
 
+@nb.njit(cache=True, inline="always")
+def _trace(L, p, dim):
+    """tr(L_p), with the hoop entry L_tt (column dim^2) of an axisymmetric run."""
+    tr = 0.0
+    for a in range(dim):
+        tr += L[p, a * dim + a]
+    if L.shape[1] > dim * dim:
+        tr += L[p, dim * dim]
+    return tr
+
+
+@nb.njit(cache=True, inline="always")
+def _shift(L, p, dim, shift):
+    """L_p += shift I (the hoop entry too when there is one)."""
+    for a in range(dim):
+        L[p, a * dim + a] += shift
+    if L.shape[1] > dim * dim:
+        L[p, dim * dim] += shift
+
+
 @nb.njit(cache=True)
 def cell_mean_volumetric(cell, mass, L, work):
     """Replace tr(L_p)/d I by the mass-weighted mean of the particle's cell (eq. 58), in
-    place.  ``work`` (owned cells, 2)."""
+    place; d counts the hoop direction of an axisymmetric run (L with dim^2 + 1 columns).
+    ``work`` (owned cells, 2)."""
     n = cell.shape[0]
     dim = 1 if L.shape[1] == 1 else 2
+    nd = dim + (1 if L.shape[1] > dim * dim else 0)
     work[:] = 0.0
     for p in range(n):
-        tr = 0.0
-        for a in range(dim):
-            tr += L[p, a * dim + a]
-        work[cell[p], 0] += mass[p, 0] * tr
+        work[cell[p], 0] += mass[p, 0] * _trace(L, p, dim)
         work[cell[p], 1] += mass[p, 0]
     for p in range(n):
-        tr = 0.0
-        for a in range(dim):
-            tr += L[p, a * dim + a]
-        shift = (work[cell[p], 0] / work[cell[p], 1] - tr) / dim
-        for a in range(dim):
-            L[p, a * dim + a] += shift
+        _shift(L, p, dim, (work[cell[p], 0] / work[cell[p], 1] - _trace(L, p, dim)) / nd)
 
 
 @nb.njit(cache=True)
 def set_volumetric(L, tr_new, dim):
-    """L_p <- L_p + (tr_new_p - tr(L_p))/d I."""
+    """L_p <- L_p + (tr_new_p - tr(L_p))/d I (d with the hoop direction, as above)."""
+    nd = dim + (1 if L.shape[1] > dim * dim else 0)
     for p in range(L.shape[0]):
-        tr = 0.0
-        for a in range(dim):
-            tr += L[p, a * dim + a]
-        shift = (tr_new[p, 0] - tr) / dim
-        for a in range(dim):
-            L[p, a * dim + a] += shift
+        _shift(L, p, dim, (tr_new[p, 0] - _trace(L, p, dim)) / nd)
 
 
 class AntiLocking:
@@ -125,7 +135,9 @@ class AntiLocking:
             self._tr = np.zeros((int(n * 1.25) + 16, 1))
         vel, tr = self._vel[:n], self._tr[:n]
         vel[:] = 0.0
-        vel[:, 0] = L[:, 0::dim + 1].sum(axis=1)  # tr(L_p) in the first component
+        vel[:, 0] = L[:, 0:dim * dim:dim + 1].sum(axis=1)  # tr(L_p) in the first component
+        if L.shape[1] > dim * dim:  # the hoop rate of an axisymmetric run
+            vel[:, 0] += L[:, dim * dim]
         grid_g = sim.assembly.assemble(parts, cache, mode=transfer.MASS_MOMENTUM,
                                        velocity=vel)
         nodal = sim.stepper._ghost_velocity(grid_g, sim, masked=False)

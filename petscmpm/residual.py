@@ -46,7 +46,7 @@ class ResidualAssembly:
     Layout of a node: [m, m vec_1 .. m vec_nvec, f_int, f_ext]; vec_1 is the velocity.
     """
 
-    def __init__(self, grid, gravity, vectors=("v",)):
+    def __init__(self, grid, gravity, vectors=("v",), hoop=False):
         self.grid = grid
         self.dim = dim = grid.dim
         self.vectors = tuple(vectors)
@@ -60,6 +60,8 @@ class ResidualAssembly:
         self.glob = self.da.createGlobalVec()
         self.no_body = np.zeros((0, dim))
         self.no_affine = np.zeros((0, dim * dim))
+        self.hoop = hoop  # axisymmetric: the hoop stress and stretch (petscmpm.axisymmetry)
+        self.no_hoop = np.zeros((0, 1))
         self._vecs = np.zeros((0, nvec * dim))
         self.nodal_load = None  # (owned nodes, dim) external nodal forces (surface loads)
 
@@ -90,6 +92,8 @@ class ResidualAssembly:
         names = ["x", "mass", "vol0", "F", "stress", *self.vectors]
         if particles.has("body_force"):
             names.append("body_force")
+        if self.hoop:
+            names += ["r0", "stress_zz"]
         with particles.access(*names) as views:
             fv = dict(zip(names, views, strict=True))
             if velocity is not None:
@@ -103,7 +107,9 @@ class ResidualAssembly:
                                  transfer.AFFINE_NONE if affine is None else affine_kind,
                                  fv["x"], g.lo, g.h, g.ghost_start, g.ghost_size, fv["vol0"],
                                  fv["F"], fv["stress"] if stress is None else stress,
-                                 fv.get("body_force", self.no_body), self.gravity, mode, la)
+                                 fv.get("body_force", self.no_body), self.gravity,
+                                 fv.get("r0", self.no_hoop), fv.get("stress_zz", self.no_hoop),
+                                 mode, la)
         stray_id = particles.flagged_id(stray)
         if stray_id >= 0:
             raise RuntimeError(f"P2G: particle id {stray_id} reaches nodes outside its rank's "

@@ -16,7 +16,7 @@ from petsc4py import PETSc
 
 from petscmpm import transfer
 from petscmpm.errors import UserError
-from petscmpm.grid import BC_KINDS, FACES, Grid
+from petscmpm.grid import FACES, Grid
 from petscmpm.options import Option
 from petscmpm.particles import OUTSIDE_POLICIES, Particles, core_fields
 from petscmpm.registry import Registry
@@ -74,8 +74,10 @@ def core_options(registry):
                "applied in turn on top of these options (petscmpm.stages)"),
         Option("mpm_restart", "string", "", "continue from this checkpoint file (time, step, "
                "particles, stepper state); -mpm_final_time and -mpm_max_steps stay totals"),
-        *[Option(f"mpm_bc_{f}", "choice", "", f"boundary condition on the {f} face "
-                 "(default: the case's, else free)", choices=BC_KINDS) for f in FACES],
+        *[Option(f"mpm_bc_{f}", "string", "", f"boundary condition on the {f} face: "
+                 "free|roller|fixed|friction:MU (a rigid wall with Coulomb friction MU that "
+                 "the material may leave, petscmpm.walls; default: the case's, else free)")
+          for f in FACES],
     )
 
 
@@ -142,12 +144,20 @@ class Simulation:
                            "mpm_checkpoint": get("mpm_checkpoint")
                            and get("mpm_checkpoint") + "-0.h5"})
 
-        bcs = dict(self.case.boundary_conditions())
+        from petscmpm.walls import parse_bc
+
+        bcs = {f: parse_bc(f"mpm_bc_{f}", v) for f, v in self.case.boundary_conditions().items()}
         for f in FACES[: 2 * self.dim]:
             v = get(f"mpm_bc_{f}")
             if v:
-                bcs[f] = v
+                bcs[f] = parse_bc(f"mpm_bc_{f}", v)
         lo, hi = self.case.domain()
+        from petscmpm import axisymmetry
+
+        self.geometry = axisymmetry.make(reader, self.dim)
+        self.geometry.check(self, get("mpm_stepper"), self.shape_name, lo, bcs, reader)
+        if self.geometry.hoop:
+            self.geometry.adopt_materials(self.material)
         stepper_cls = self.registry.get("steppers", get("mpm_stepper"), "mpm_stepper")
         if get("mpm_twophase") == "up":
             if get("mpm_stepper") != "implicit":
@@ -169,6 +179,17 @@ class Simulation:
         except UserError as err:
             raise self._blame_case(err, "the domain", get("mpm_h")) from None
 
+        self.walls = None
+        friction = [f for f, k in bcs.items() if isinstance(k, tuple)]
+        if friction:
+            if not getattr(stepper_cls, "friction_walls", False):
+                raise UserError(f"option -mpm_bc_{friction[0]}: value 'friction:"
+                                f"{bcs[friction[0]][1]:g}' is not allowed with -mpm_stepper "
+                                f"{get('mpm_stepper')}; frictional walls need explicit or "
+                                "genalpha")
+            from petscmpm.walls import FrictionWalls
+
+            self.walls = FrictionWalls(self.grid)
         self.stepper = stepper_cls(reader, self)
         uses_solver = getattr(self.stepper, "uses_solver", False)
         # in a run of stages a solver option counts as used if any stage had a solver
@@ -181,7 +202,7 @@ class Simulation:
             self.filter = NullSpaceFilter(reader, self)
 
         fields = core_fields(self.dim) + self.shape.fields() + self.material.fields()
-        fields += self.stepper.fields() + self.case.fields()
+        fields += self.stepper.fields() + self.case.fields() + self.geometry.fields()
         self.particles = Particles(self.comm, self.dim, fields)
         domains = self.case.seed(self)
         if domains is NotImplemented:
@@ -200,12 +221,17 @@ class Simulation:
                                                         rest[0] if rest else None)
         if hasattr(self.shape, "initialize"):
             self.shape.initialize(self.particles, self.grid, domains)
+        self.geometry.weight(self.particles)  # per radian in an axisymmetric run
         self.mass_tol_fraction = get("mpm_mass_tol")
         particle_mass = self.material.density * (self.h / self.ppc) ** self.dim
+        if self.geometry.hoop:  # per radian: the lightest particle is the one nearest the axis
+            with self.particles.access("mass") as m:
+                particle_mass = self.mpi.allreduce(float(m.min(initial=np.inf)), op=_min())
         self.mass_tol = self.mass_tol_fraction * particle_mass
         self.timers = PhaseTimers()
         self.cache = ShapeCache(self.shape.nodes_per_particle(), self.dim)
-        self.assembly = ResidualAssembly(self.grid, gravity, self.stepper.p2g_vectors)
+        self.assembly = ResidualAssembly(self.grid, gravity, self.stepper.p2g_vectors,
+                                         hoop=self.geometry.hoop)
 
         from petscmpm.io.xdmf import OutputWriter  # h5py only when output is used
         stem = get("mpm_output")
@@ -297,13 +323,20 @@ class Simulation:
 
     # -------------------------------------------------------------- queries
     def energies(self):
-        """Global kinetic and strain energy (seed eq. 98-99).  Collective."""
+        """Global kinetic and strain energy (seed eq. 98-99), the external work and what
+        frictional walls dissipated; totals over the revolution in an axisymmetric run.
+        Collective."""
         with self.particles.access("mass", "v") as (m, v):
             ke = transfer.kinetic_energy(m, v)
         se = self.material.strain_energy(self.particles)
-        ke, se, we = self.mpi.allreduce(np.array([ke, se, self.stepper.external_work]))
-        return {"kinetic": float(ke), "strain": float(se), "external_work": float(we),
-                "total": float(ke + se - we)}
+        df = self.walls.dissipated[0] if self.walls is not None else 0.0
+        ke, se, we, df = self.mpi.allreduce(
+            np.array([ke, se, self.stepper.external_work, df])) * self.geometry.total_factor
+        out = {"kinetic": float(ke), "strain": float(se), "external_work": float(we),
+               "total": float(ke + se - we + df)}
+        if self.walls is not None:  # E_kin + E_strain + D_friction - W_ext is conserved
+            out["friction_dissipation"] = float(df)
+        return out
 
     def momenta(self):
         """Total linear momentum (dim) and, in 2D, angular momentum about the origin,
@@ -312,9 +345,9 @@ class Simulation:
             lin = (m * v).sum(axis=0)
             ang = float((m[:, 0] * (x[:, 0] * v[:, 1] - x[:, 1] * v[:, 0])).sum()) \
                 if self.dim == 2 else 0.0
-        tot = self.mpi.allreduce(np.concatenate([lin, [ang]]))
+        tot = self.mpi.allreduce(np.concatenate([lin, [ang]])) * self.geometry.total_factor
         out = {"linear": tot[: self.dim].tolist()}
-        if self.dim == 2:
+        if self.dim == 2 and not self.geometry.hoop:
             out["angular"] = float(tot[-1])
         return out
 
@@ -495,6 +528,7 @@ class Simulation:
             "h": self.h,
             "ppc": self.ppc,
             "shape": self.shape_name,
+            "geometry": self.geometry.name,
             "material": self.material.describe(),
             "stepper": self.stepper.name,
             "time_integration": self.stepper.describe(),
@@ -557,9 +591,10 @@ class Simulation:
         if self.mpi.rank != 0:
             return
         cols = ["step", "time", "kinetic", "strain", "external_work", "total"]
-        cols += [f"momentum_{c}" for c in "xy"[: self.dim]] + (["angular"] if self.dim == 2 else [])
+        cols += [f"momentum_{c}" for c in "xy"[: self.dim]] + (["angular"] if "angular" in p
+                                                                  else [])
         vals = [self.step_count, self.time, e["kinetic"], e["strain"], e["external_work"],
-                e["total"], *p["linear"], *([p["angular"]] if self.dim == 2 else [])]
+                e["total"], *p["linear"], *([p["angular"]] if "angular" in p else [])]
         with open(self.energy_file, "w" if open_file else "a") as fh:
             if open_file:
                 fh.write(",".join(cols) + "\n")

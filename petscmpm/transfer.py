@@ -46,13 +46,16 @@ def node_offset(idx, x, lo, h, gstart, gsize, dim, r):
 
 @nb.njit(cache=True)
 def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vol0, F,
-        stress, body, gravity, mode, out):
+        stress, body, gravity, r0, szz, mode, out):
     """Accumulate the P2G layout (see module doc) of every particle into ``out``.
 
     ``vecs`` (n, k*dim): particle vectors mapped mass-weighted (velocity first); ``affine``
     (n, dim*dim): C_p or B_p of the affine correction added to the first vector, of kind
     ``affine_kind`` (AFFINE_*);
     ``body`` (n, dim) or (0, dim); ``mode`` bits MASS_MOMENTUM and FORCES select the blocks.
+    Axisymmetric runs (petscmpm.axisymmetry) pass the initial radii ``r0`` (n, 1) and the
+    hoop stresses ``szz`` (n, 1): V_p = V_p^0 det F r_p / R_p and f^int_r,i -= V_p
+    sigma_tt w_ip / r_p; plane runs pass (0, 1) arrays.
     Returns the first particle touching a node outside ``out`` (it is skipped: a particle
     the migration did not bring home), or -1.
     """
@@ -61,6 +64,7 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
     dim = gravity.shape[0]
     nvec = vecs.shape[1] // dim
     has_body = body.shape[0] == n
+    hoop = r0.shape[0] == n and n > 0
     o_fi = 1 + nvec * dim
     o_fe = o_fi + dim
     ba = np.empty(dim)
@@ -69,6 +73,10 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
     for p in range(n):
         mp = mass[p, 0]
         vol = vol0[p, 0] * det(F[p], dim)
+        hoop_force = 0.0
+        if hoop:
+            vol *= x[p, 0] / r0[p, 0]  # hoop stretch F_tt = r / R
+            hoop_force = vol * szz[p, 0] / x[p, 0]
         if mode & MASS_MOMENTUM and affine_kind == AFFINE_GIVEN:
             for a in range(dim * dim):
                 C[a] = affine[p, a]
@@ -106,6 +114,8 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
                         s += stress[p, a * dim + b] * gw[p, k, b]
                     out[i, o_fi + a] -= vol * s
                     out[i, o_fe + a] += wk * mp * ba[a]
+                if hoop:
+                    out[i, o_fi] -= hoop_force * wk
     return -1
 
 

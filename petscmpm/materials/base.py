@@ -36,6 +36,8 @@ class ElasticBase:
     filtered_state = ("F",)
     profile_parameters = ("E", "nu", "density")
     total_form = False  # stress computed from a strain measure (needs stress0 if prestressed)
+    axisymmetric_capable = False  # has the hoop terms (petscmpm.axisymmetry)
+    hoop = False  # this run is axisymmetric (set by petscmpm.axisymmetry)
 
     def __init__(self, reader, dim, given=None):
         """``given`` (from the case) fixes some of E, nu, density; their -mpm_ options are

@@ -270,7 +270,9 @@ def mc_return(sxx, syy, szz, sxy, lam, mu, c, sphi, cphi, spsi, T, out, M, want_
 # -------------------------------------------------------------------- updates
 @nb.njit(cache=True)
 def _update(L, dt, lame, prm, F, stress, szz, xi):
-    """Explicit: F, Jaumann-rate elastic trial stress and the return, in place."""
+    """Explicit: F, Jaumann-rate elastic trial stress and the return, in place (L with a
+    fifth column: the hoop rate of an axisymmetric run)."""
+    hoop = L.shape[1] > 4
     Fn = np.empty(4)
     out = np.empty(4)
     M = np.empty((4, 4))
@@ -280,15 +282,16 @@ def _update(L, dt, lame, prm, F, stress, szz, xi):
         lam, mu = lame[q, 0], lame[q, 1]
         q = row(prm, p)
         d00, d11 = L[p, 0], L[p, 3]
+        dzz = L[p, 4] if hoop else 0.0  # axisymmetric: the hoop rate v_r / r
         d01 = 0.5 * (L[p, 1] + L[p, 2])
         w = 0.5 * (L[p, 1] - L[p, 2])
-        tr = d00 + d11
+        tr = d00 + d11 + dzz
         a, c, b = stress[p, 0], stress[p, 1], stress[p, 3]
         # Jaumann: W sigma - sigma W = [[2 w c, w (b - a)], [w (b - a), -2 w c]]
         na = a + dt * (lam * tr + 2.0 * mu * d00 + 2.0 * w * c)
         nb_ = b + dt * (lam * tr + 2.0 * mu * d11 - 2.0 * w * c)
         nc = c + dt * (2.0 * mu * d01 + w * (b - a))
-        nz = szz[p, 0] + dt * lam * tr
+        nz = szz[p, 0] + dt * (lam * tr + 2.0 * mu * dzz)
         c_, sp, cp = strength(prm, q, xi[p, 0])  # softening lagged: the step's start
         _, dxi = mc_return(na, nb_, nz, nc, lam, mu, c_, sp, cp, prm[q, 3], prm[q, 4], out,
                            M, False)
@@ -333,6 +336,7 @@ def _trial_implicit(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, xi, tangen
 
 class MohrCoulomb(PlanePlastic):
     name = "mohr_coulomb"
+    axisymmetric_capable = True
     params_field = "mc_params"
     profile_parameters = ("E", "nu", "density", "mc_c", "mc_phi", "mc_psi", "mc_tension")
 

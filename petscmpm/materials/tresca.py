@@ -34,6 +34,7 @@ import numpy as np
 
 from petscmpm.errors import UserError
 from petscmpm.materials.base import row
+from petscmpm.materials.mohr_coulomb import mc_return
 from petscmpm.materials.plane_plastic import PlanePlastic
 from petscmpm.options import Option
 from petscmpm.particles import REAL
@@ -142,12 +143,52 @@ def _update(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate):
         stress[p, 2] = sxy
 
 
+@nb.njit(cache=True)
+def _update_axisymmetric(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate):
+    """``_update`` of an axisymmetric run: L[:, 4] is the hoop rate D_tt = v_r / r, the
+    hoop stress szz = sigma_tt takes part in the return, which is the full Tresca surface
+    (sigma_1 - sigma_3)/2 <= s_u over the three principal stresses: the Mohr-Coulomb
+    principal return with phi = psi = 0 (planes, edges; petscmpm.materials.mohr_coulomb),
+    with the softening at the step's start xi (first order in dt, as Mohr-Coulomb's)."""
+    Fn = np.empty(4)
+    out = np.empty(4)
+    M = np.empty((4, 4))
+    for p in range(stress.shape[0]):
+        q = row(lame, p)
+        lam, mu = lame[q, 0], lame[q, 1]
+        q = row(prm, p)
+        su_ref, beta, rate_ref, inv_st, xi95 = (prm[q, 0], prm[q, 1], prm[q, 2], prm[q, 3],
+                                                prm[q, 4])
+        update_f_row(L, dt, F, p, 2, Fn)
+        d00, d11, dzz = L[p, 0], L[p, 3], L[p, 4]
+        d01 = 0.5 * (L[p, 1] + L[p, 2])
+        w = 0.5 * (L[p, 1] - L[p, 2])
+        tr = d00 + d11 + dzz
+        m = tr / 3.0  # eq. 66 with the hoop rate
+        e00, e11, ezz = d00 - m, d11 - m, dzz - m
+        gdot = math.sqrt(2.0 * (e00 * e00 + e11 * e11 + ezz * ezz + 2.0 * d01 * d01))
+        rate[p, 0] = gdot
+        r = (gdot / rate_ref) ** beta if gdot > rate_ref else 1.0
+        G = mu * r if rate_modulus else mu
+        a, c, b = stress[p, 0], stress[p, 1], stress[p, 3]
+        na = a + dt * (lam * tr + 2.0 * G * d00 + 2.0 * w * c)
+        nb_ = b + dt * (lam * tr + 2.0 * G * d11 - 2.0 * w * c)
+        nc = c + dt * (2.0 * G * d01 + w * (b - a))
+        nz = szz[p, 0] + dt * (lam * tr + 2.0 * G * dzz)
+        su = su_ref * r * _softening(xi[p, 0], inv_st, xi95)[0]
+        _, dxi = mc_return(na, nb_, nz, nc, lam, G, su, 0.0, 1.0, 0.0, np.inf, out, M, False)
+        stress[p, 0], stress[p, 3], szz[p, 0] = out[0], out[1], out[2]
+        stress[p, 1] = stress[p, 2] = out[3]
+        xi[p, 0] += dxi
+
+
 # per-particle parameter rows of the kernels (-body_NAME_profile_<name>)
 PARAMS = ("tresca_su", "tresca_beta", "tresca_rate_ref", "tresca_sensitivity", "tresca_xi95")
 
 
 class Tresca(PlanePlastic):
     name = "tresca"
+    axisymmetric_capable = True
     params_field = "tresca_params"
     profile_parameters = ("E", "nu", "density", "tresca_su", "tresca_water_content",
                           "tresca_a", "tresca_b", "tresca_beta", "tresca_rate_ref",
@@ -226,7 +267,8 @@ class Tresca(PlanePlastic):
         with particles.access("F", "stress", "stress_zz", "plastic_shear_strain",
                               "shear_strain_rate") as (F, s, szz, xi, rate), \
                 self.lame(particles) as lame, self.parameters(particles) as prm:
-            _update(L, dt, lame, prm, self.rate_modulus, F, s, szz, xi, rate)
+            kernel = _update_axisymmetric if L.shape[1] > 4 else _update
+            kernel(L, dt, lame, prm, self.rate_modulus, F, s, szz, xi, rate)
 
     def implicit_error(self):
         """Why the implicit stepper cannot use this configuration, or None."""

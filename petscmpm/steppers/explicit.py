@@ -232,6 +232,7 @@ class ExplicitStepper:
     name = "explicit"
     uses_solver = False
     genalpha = False
+    friction_walls = True  # applies petscmpm.walls after the grid update
 
     def __init__(self, reader, sim):
         reader.declare(*OPTIONS)
@@ -273,7 +274,10 @@ class ExplicitStepper:
         self.out_glob, self.out_loc = dm.createGlobalVec(), dm.createLocalVec()
         self.dm_vel = grid.dm_with_dof(dim)
         self.vel_glob, self.vel_loc = self.dm_vel.createGlobalVec(), self.dm_vel.createLocalVec()
-        self.L = Scratch(dim * dim)
+        self.geometry = sim.geometry
+        self.walls = sim.walls
+        # the velocity gradient, with its out-of-plane (hoop) entry L_tt in an axisymmetric run
+        self.L = Scratch(dim * dim + int(sim.geometry.hoop))
         self._no_l = np.zeros((0, dim * dim))
         self._fused_l = False
         self.tmp = Scratch(dim)
@@ -376,12 +380,14 @@ class ExplicitStepper:
         L = self.L.get(parts.local_size)
         if not have_l:
             transfer.velocity_gradient(cache.idx, cache.gw, vloc, col, L)
+        if self.geometry.hoop:
+            self.geometry.hoop_rate(cache, vloc, col, L)
         if self.antilocking is not None:
             self.antilocking.apply(sim, cache, L)
         sim.material.update(parts, L, dt)
         if self.projection in ("gradient", "imls"):
             with parts.access("Lp") as Lp:
-                Lp[:] = L
+                Lp[:] = L[:, :Lp.shape[1]]
 
     def step(self, sim, dt, step, time):
         grid, parts, cache, timer, dim = sim.grid, sim.particles, sim.cache, sim.timers, sim.dim
@@ -390,6 +396,7 @@ class ExplicitStepper:
             cache.resize(n)
             with parts.access("x") as x:
                 sim.shape.evaluate(grid, x, cache, sim.particles)
+                self.geometry.record(x)
                 if self.antilocking is not None:
                     self.antilocking.locate(sim, x)
         if sim.filter is not None:
@@ -416,6 +423,8 @@ class ExplicitStepper:
             self.node_forces = self.resid  # f_int + f_ext on owned nodes (reactions)
             out = self.out_glob.getArray().reshape(-1, self.ncol * dim)
             self.external_work += self.grid_update(sim, g, dt, out)
+            if sim.walls is not None:
+                self.wall_contact(sim, g, dt, out)
             grid.dm_with_dof(self.ncol * dim).globalToLocal(self.out_glob, self.out_loc)
             loc = self.out_loc.getArray(readonly=True).reshape(-1, self.ncol * dim)
 
@@ -452,6 +461,10 @@ class ExplicitStepper:
     def grid_update(self, sim, g, dt, out):
         return grid_update_euler(g, sim.assembly.o_fext, self.mask, self.vbc, self.resid, dt,
                                  sim.mass_tol, self.damping, self.local_damping, out)
+
+    def wall_contact(self, sim, g, dt, out):
+        """The frictional walls' correction of v^{n+1} and a = (v^{n+1} - v^n)/dt."""
+        sim.walls.apply(g, out, sim.dim, sim.mass_tol, 1.0 / dt, -1, 0.0)
 
     def particle_update(self, sim, cache, loc, dt):
         parts = sim.particles
@@ -496,8 +509,11 @@ class ExplicitStepper:
     # ----------------------------------------------------------- checkpoint
     def checkpoint_state(self):
         """What the next step depends on beyond the particle fields (checkpoints)."""
-        return {"stepper": self.name, "vmax": self.vmax, "external_work": self.external_work,
-                "started": int(self.started)}
+        state = {"stepper": self.name, "vmax": self.vmax, "external_work": self.external_work,
+                 "started": int(self.started)}
+        if self.walls is not None:
+            state["wall_friction"] = float(self.walls.dissipated[0])
+        return state
 
     def restore_checkpoint_state(self, states, rank, same_layout):
         """The state of the same stepper (restart), or only the external work (a stage
@@ -505,6 +521,8 @@ class ExplicitStepper:
         from petscmpm.io.checkpoint import rank_share
 
         self.external_work = rank_share(states, "external_work", rank, same_layout)
+        if self.walls is not None:
+            self.walls.dissipated[0] = rank_share(states, "wall_friction", rank, same_layout)
         if states[0].get("stepper") == self.name:
             self.vmax = float(states[0]["vmax"])
             self.started = bool(states[0]["started"])
@@ -595,6 +613,14 @@ class GenAlphaStepper(ExplicitStepper):
         return grid_update_genalpha(g, sim.assembly.o_fext, self.mask, self.vbc, self.resid, dt,
                                     sim.mass_tol, self.damping, self.local_damping, p.alpha_m,
                                     p.beta, p.gamma, out)
+
+    def wall_contact(self, sim, g, dt, out):
+        """The walls' correction dv of v^{n+1}: a^{n+1} by dv/(gamma dt) (from v^{n+1} =
+        v^n + dt((1-gamma) a^n + gamma a^{n+1})) and the Newmark displacement rate by
+        dt beta dv/(gamma dt)."""
+        p = self.params
+        sim.walls.apply(g, out, sim.dim, sim.mass_tol, 1.0 / (p.gamma * dt), 4 * sim.dim,
+                        p.beta / p.gamma)
 
     def particle_update(self, sim, cache, loc, dt):
         p = self.params
