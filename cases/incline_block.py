@@ -1,7 +1,8 @@
 """An elastic block on a rigid plane inclined by theta: Coulomb friction verified.
 
 The plane is the grid's bottom face, a frictional wall (``friction:MU`` with MU from
-``-contact_friction``, petscmpm.walls); gravity is tilted instead of the plane,
+``-contact_friction``, petscmpm.walls), or with ``-incline_plane rigid`` a rigid body at
+rest filling the grid below the block (petscmpm.rigid); gravity is tilted instead of the plane,
 g = g (sin theta, -cos theta), so the block slides along +x.  A rigid block would
 accelerate at
 
@@ -39,6 +40,9 @@ OPTIONS = (
            minimum=0.0, strict_min=True),
     Option("incline_fit_start", "real", 0.1, "start of the acceleration fit and of the "
            "drift [s]", minimum=0.0),
+    Option("incline_plane", "choice", "wall", "the plane: the grid's bottom face as a "
+           "frictional wall (petscmpm.walls) or a rigid body below the block "
+           "(petscmpm.rigid)", choices=("wall", "rigid")),
     Option("incline_gravity_ramp", "real", 0.05, "gravity grows linearly over this time "
            "[s] (a sudden load rings the block off the plane: contact without friction)",
            minimum=0.0),
@@ -54,7 +58,7 @@ class InclineBlock(Case):
 
     def __init__(self, reader, dim):
         super().__init__(reader, dim)
-        (self.theta, self.g, block, self.x0, self.length, self.t_fit,
+        (self.theta, self.g, block, self.x0, self.length, self.t_fit, self.plane,
          self.ramp) = self.read_options(reader, OPTIONS)
         self._gravity0 = None
         reader.declare(CONTACT_FRICTION)
@@ -63,10 +67,20 @@ class InclineBlock(Case):
         self.history = []  # (t, x_c, v_c)
 
     def domain(self):
-        return (0.0, 0.0), (self.length, 2.0 * self.hb)
+        below = self.hb if self.plane == "rigid" else 0.0
+        return (0.0, -below), (self.length, 2.0 * self.hb)
 
     def boundary_conditions(self):
-        return {"ymin": f"friction:{self.mu!r}"}
+        return {"ymin": f"friction:{self.mu!r}"} if self.plane == "wall" else {}
+
+    def rigid_bodies(self):
+        if self.plane == "wall":
+            return []
+        from petscmpm.rigid import RigidBody
+
+        L = self.length
+        return [RigidBody.at_rest("plane", [(-L, -2 * self.hb), (2 * L, -2 * self.hb),
+                                            (2 * L, 0.0), (-L, 0.0)], self.mu)]
 
     def gravity(self):
         th = math.radians(self.theta)
@@ -74,7 +88,7 @@ class InclineBlock(Case):
 
     def region(self):
         return lambda X: ((X[:, 0] >= self.x0) & (X[:, 0] <= self.x0 + self.lb)
-                          & (X[:, 1] <= self.hb))
+                          & (X[:, 1] >= 0.0) & (X[:, 1] <= self.hb))
 
     def before_step(self, sim, time):
         if self.ramp > 0:  # g(t) = g min(t / T_ramp, 1) at the step's start

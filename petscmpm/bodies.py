@@ -44,6 +44,8 @@ def body_options(prefix, ppc_default, registry_materials):
         Option(prefix + "overlay", "bool", False, "body: add the particles without removing "
                "those of earlier bodies (e.g. water points over soil)"),
         Option(prefix + "velocity", "reals", (), "body: initial velocity vx[,vy] [m/s]"),
+        Option(prefix + "rigid", "bool", False, "body: rigid (its geometry is its shape, no "
+               "particles; petscmpm.rigid: -body_NAME_motion, ...)"),
         Option(prefix + "k0", "real", -1.0, "body: earth pressure coefficient at rest "
                "sigma_h / sigma_v for -scene_initial_stress k0 (default nu / (1 - nu))",
                minimum=0.0),
@@ -68,8 +70,9 @@ class Body:
         return f"body_{self.name}_"
 
 
-def read_bodies(reader, dim, names_text, lo, hi):
-    """The bodies named in ``names_text`` with their options and materials."""
+def read_bodies(reader, dim, names_text, lo, hi, rigid=None):
+    """The deformable bodies named in ``names_text`` with their options and materials;
+    the names of the rigid ones (``-body_NAME_rigid true``) are appended to ``rigid``."""
     from petscmpm.registry import Registry
 
     names = [s for s in names_text.replace(" ", "").split(",") if s]
@@ -88,9 +91,15 @@ def read_bodies(reader, dim, names_text, lo, hi):
     ppc_default = reader.get("mpm_ppc")
     base_dir = _options_dir(reader)
     out = []
-    for i, n in enumerate(names):
+    for n in names:
+        i = len(out)
         pre = f"body_{n}_"
         reader.declare(*body_options(pre, ppc_default, registry.names("materials")))
+        if reader.get(pre + "rigid"):
+            if rigid is None:
+                raise UserError(f"option -{pre}rigid: value 'true' is not allowed here")
+            rigid.append(n)
+            continue
         spec = reader.get(pre + "geometry") if reader.is_set(pre + "geometry") else ""
         if not spec:
             raise UserError(f"option -{pre}geometry: missing; body {n} needs a region "
@@ -280,7 +289,8 @@ def seed(sim, bodies):
 
 
 def body_summary(sim, bodies):
-    """Per body: particle count, mass, kinetic and strain energy (all ranks summed)."""
+    """Per body: particle count, mass, kinetic and strain energy (all ranks summed; totals
+    over the revolution in an axisymmetric run)."""
     parts = sim.particles
     local = np.zeros((len(bodies), 3))
     with parts.access("mass", "v") as (m, v):
@@ -290,6 +300,7 @@ def body_summary(sim, bodies):
                               0.5 * float((m[r0:r1, 0] * (v[r0:r1] ** 2).sum(axis=1)).sum()))
     strain = sim.material.body_strain_energies(parts)
     tot = sim.mpi.allreduce(np.concatenate([local, strain[:, None]], axis=1))
+    tot[:, 1:] *= sim.geometry.total_factor
     return {b.name: {"particles": int(round(tot[b.index, 0])), "mass": float(tot[b.index, 1]),
                      "kinetic": float(tot[b.index, 2]), "strain": float(tot[b.index, 3]),
                      "material": b.material.name} for b in bodies}

@@ -63,6 +63,10 @@ class Case:
         None; NotImplemented leaves the seeding to ``region`` / ``seed_points``."""
         return NotImplemented
 
+    def rigid_bodies(self):
+        """Rigid bodies in contact with the material (``petscmpm.rigid.RigidBody``)."""
+        return []
+
     def after_setup(self, sim):
         """Once particles and materials hold their initial state (initial stress, ...)."""
 

@@ -64,7 +64,18 @@ class Scene(Case):
             raise UserError(f"option -scene_domain: value {','.join(f'{v:g}' for v in dom)!r} "
                             "is not allowed; the upper corner must lie above the lower one")
         names = reader.get("scene_bodies") if reader.is_set("scene_bodies") else ""
-        self.bodies = bodies_mod.read_bodies(reader, dim, names, self.lo, self.hi)
+        rigid_names = []
+        self.bodies = bodies_mod.read_bodies(reader, dim, names, self.lo, self.hi, rigid_names)
+        if not self.bodies:
+            raise UserError(f"option -scene_bodies: value {names!r} is not allowed; every "
+                            "body is rigid (a scene needs a deformable one)")
+        self.rigid = []
+        if rigid_names:
+            from petscmpm.rigid import read_rigid_bodies
+
+            self.rigid = read_rigid_bodies(reader, dim, rigid_names,
+                                           bodies_mod._options_dir(reader),
+                                           [b.name for b in self.bodies])
         for b in self.bodies:  # total-form models carry an initial stress (K0, stages)
             b.material.prestress = True
         self.initial_stress = reader.get("scene_initial_stress")
@@ -87,6 +98,9 @@ class Scene(Case):
     # ------------------------------------------------------------ Case API
     def domain(self):
         return tuple(self.lo), tuple(self.hi)
+
+    def rigid_bodies(self):
+        return self.rigid
 
     def material_set(self):
         from petscmpm.materials.per_body import MaterialSet
@@ -154,6 +168,8 @@ class Scene(Case):
 
     def summary(self, sim):
         out = {"bodies": bodies_mod.body_summary(sim, self.bodies)}
+        if self.rigid:
+            out["rigid"] = {b.name: b.summary() for b in self.rigid}
         if self.region_bcs:
             out["regions"] = {bc.name: {"reaction": bc.reaction.tolist(), "displacement": (
                 bc.shift() * (sim.time - sim.run_state.get(f"region_{bc.name}_t0", 0.0))

@@ -179,17 +179,27 @@ class Simulation:
         except UserError as err:
             raise self._blame_case(err, "the domain", get("mpm_h")) from None
 
-        self.walls = None
+        # couplings between the material and walls or rigid bodies (after the grid update)
+        self.couplings = []
         friction = [f for f, k in bcs.items() if isinstance(k, tuple)]
         if friction:
-            if not getattr(stepper_cls, "friction_walls", False):
+            if not getattr(stepper_cls, "couplings", False):
                 raise UserError(f"option -mpm_bc_{friction[0]}: value 'friction:"
                                 f"{bcs[friction[0]][1]:g}' is not allowed with -mpm_stepper "
                                 f"{get('mpm_stepper')}; frictional walls need explicit or "
                                 "genalpha")
             from petscmpm.walls import FrictionWalls
 
-            self.walls = FrictionWalls(self.grid)
+            self.couplings.append(FrictionWalls(self.grid))
+        rigid = self.case.rigid_bodies()
+        if rigid:
+            if not getattr(stepper_cls, "couplings", False):
+                raise UserError(f"option -body_{rigid[0].name}_rigid: value 'true' is not "
+                                f"allowed with -mpm_stepper {get('mpm_stepper')}; rigid "
+                                "bodies need explicit or genalpha")
+            from petscmpm.rigid import RigidContact
+
+            self.couplings.append(RigidContact(rigid))
         self.stepper = stepper_cls(reader, self)
         uses_solver = getattr(self.stepper, "uses_solver", False)
         # in a run of stages a solver option counts as used if any stage had a solver
@@ -232,6 +242,8 @@ class Simulation:
         self.cache = ShapeCache(self.shape.nodes_per_particle(), self.dim)
         self.assembly = ResidualAssembly(self.grid, gravity, self.stepper.p2g_vectors,
                                          hoop=self.geometry.hoop)
+        for c in self.couplings:
+            c.setup(self)
 
         from petscmpm.io.xdmf import OutputWriter  # h5py only when output is used
         stem = get("mpm_output")
@@ -329,12 +341,15 @@ class Simulation:
         with self.particles.access("mass", "v") as (m, v):
             ke = transfer.kinetic_energy(m, v)
         se = self.material.strain_energy(self.particles)
-        df = self.walls.dissipated[0] if self.walls is not None else 0.0
+        df = sum(c.friction_dissipation() for c in self.couplings)  # this rank's share
         ke, se, we, df = self.mpi.allreduce(
             np.array([ke, se, self.stepper.external_work, df])) * self.geometry.total_factor
+        for c in self.couplings:  # rigid bodies: totals already, the same on every rank
+            ke += c.kinetic_energy()
+            we += c.work()
         out = {"kinetic": float(ke), "strain": float(se), "external_work": float(we),
                "total": float(ke + se - we + df)}
-        if self.walls is not None:  # E_kin + E_strain + D_friction - W_ext is conserved
+        if self.couplings:  # E_kin + E_strain + D_friction - W_ext is conserved
             out["friction_dissipation"] = float(df)
         return out
 
@@ -343,6 +358,9 @@ class Simulation:
         sum_p m_p x_p x v_p.  Collective."""
         with self.particles.access("mass", "x", "v") as (m, x, v):
             lin = (m * v).sum(axis=0)
+            if self.mpi.rank == 0:  # free rigid bodies: totals, counted once
+                for c in self.couplings:
+                    lin = lin + c.momentum() / self.geometry.total_factor
             ang = float((m[:, 0] * (x[:, 0] * v[:, 1] - x[:, 1] * v[:, 0])).sum()) \
                 if self.dim == 2 else 0.0
         tot = self.mpi.allreduce(np.concatenate([lin, [ang]])) * self.geometry.total_factor

@@ -70,6 +70,32 @@ class FrictionWalls:
             self.faces.append((face, axis, sign, kind[1], nodes))
         self.dissipated = np.zeros(1)  # this rank's frictional dissipation [J per unit thickness]
 
+    def setup(self, sim):
+        """Nothing beyond the faces."""
+
+    def finish(self, sim, dt, time):
+        """Nothing moves."""
+
+    def friction_dissipation(self):
+        return float(self.dissipated[0])  # this rank's share
+
+    def kinetic_energy(self):
+        return 0.0  # a wall does not move
+
+    def work(self):
+        return 0.0
+
+    def momentum(self):
+        return 0.0
+
+    def state(self):
+        return {"wall_friction": float(self.dissipated[0])}
+
+    def restore_state(self, states, rank, same_layout):
+        from petscmpm.io.checkpoint import rank_share
+
+        self.dissipated[0] = rank_share(states, "wall_friction", rank, same_layout)
+
     def apply(self, g, out, dim, mtol, a_scale, u_col, u_scale):
         """Correct v^{n+1} (out[:, :dim]), the acceleration (out[:, dim:2 dim], by dv
         a_scale) and, if u_col >= 0, the displacement rate (out[:, u_col:], by dv u_scale)."""

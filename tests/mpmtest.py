@@ -67,6 +67,18 @@ def run_case(values, comm=None):
     return sim
 
 
+def rank_difference(opts, names):
+    """Largest relative difference, field by field, between the particles ``names`` of a
+    run on every rank and the same run on rank 0 alone (the same value on every rank)."""
+    f2 = run_case(opts).gather_fields(names)
+    worst = 0.0
+    if COMM.rank == 0:
+        f1 = run_case(opts, comm=PETSc.COMM_SELF).gather_fields(names)
+        worst = max(np.abs(f1[k] - f2[k]).max() / max(np.abs(f1[k]).max(), 1e-300)
+                    for k in names)
+    return COMM.bcast(worst)
+
+
 def all_true(flag) -> bool:
     """Collective logical AND, so that every rank asserts the same thing."""
     return bool(COMM.allreduce(bool(flag), op=MPI.LAND))

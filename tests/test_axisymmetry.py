@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from mpmtest import COMM, all_true, fitted_rate, make_sim, read_opts_file, run_case
+from mpmtest import COMM, all_true, fitted_rate, make_sim, rank_difference, read_opts_file, run_case
 from petsc4py import PETSc
 
 from petscmpm.errors import UserError
@@ -100,13 +100,7 @@ def test_axisymmetric_runs_agree_on_one_and_two_ranks():
     # 3e-7 with it, 3e-15 without).
     opts = {**_lame(1 / 16), "mpm_final_time": 0.2, "mpm_local_damping": 0.0,
             "mpm_damping": 20.0}
-    f2 = run_case(opts).gather_fields(["x", "stress", "stress_zz"])
-    worst = 0.0
-    if COMM.rank == 0:
-        f1 = run_case(opts, comm=PETSc.COMM_SELF).gather_fields(["x", "stress", "stress_zz"])
-        for k in ("x", "stress", "stress_zz"):
-            worst = max(worst, np.abs(f1[k] - f2[k]).max() / np.abs(f1[k]).max())
-    worst = COMM.bcast(worst)
+    worst = rank_difference(opts, ["x", "stress", "stress_zz"])
     assert all_true(worst < 1e-12), worst
 
 

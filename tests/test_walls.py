@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
-from mpmtest import COMM, all_true, make_sim, read_opts_file, run_case
+from mpmtest import COMM, all_true, make_sim, rank_difference, read_opts_file, run_case
 from petsc4py import PETSc
 
 from petscmpm.errors import UserError
@@ -78,12 +77,7 @@ def test_the_block_leaves_a_frictional_wall_but_not_a_roller():
 def test_wall_contact_is_rank_independent():
     # Claim: the sliding block on 1 and 2 ranks gives the same particles to 1e-12.
     opts = _incline(mpm_E=1e7, mpm_final_time=0.05, mpm_h=0.05)
-    f2 = run_case(opts).gather_fields(["x", "v", "stress"])
-    worst = 0.0
-    if COMM.rank == 0:
-        f1 = run_case(opts, comm=PETSc.COMM_SELF).gather_fields(["x", "v", "stress"])
-        worst = max(np.abs(f1[k] - f2[k]).max() / np.abs(f1[k]).max() for k in f1 if k != "id")
-    worst = COMM.bcast(worst)
+    worst = rank_difference(opts, ["x", "v", "stress"])
     assert all_true(worst < 1e-12), worst
 
 

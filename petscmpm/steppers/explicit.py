@@ -232,7 +232,7 @@ class ExplicitStepper:
     name = "explicit"
     uses_solver = False
     genalpha = False
-    friction_walls = True  # applies petscmpm.walls after the grid update
+    couplings = True  # applies sim.couplings (walls, rigid bodies) after the grid update
 
     def __init__(self, reader, sim):
         reader.declare(*OPTIONS)
@@ -275,7 +275,7 @@ class ExplicitStepper:
         self.dm_vel = grid.dm_with_dof(dim)
         self.vel_glob, self.vel_loc = self.dm_vel.createGlobalVec(), self.dm_vel.createLocalVec()
         self.geometry = sim.geometry
-        self.walls = sim.walls
+        self.couplings_list = sim.couplings
         # the velocity gradient, with its out-of-plane (hoop) entry L_tt in an axisymmetric run
         self.L = Scratch(dim * dim + int(sim.geometry.hoop))
         self._no_l = np.zeros((0, dim * dim))
@@ -423,8 +423,10 @@ class ExplicitStepper:
             self.node_forces = self.resid  # f_int + f_ext on owned nodes (reactions)
             out = self.out_glob.getArray().reshape(-1, self.ncol * dim)
             self.external_work += self.grid_update(sim, g, dt, out)
-            if sim.walls is not None:
-                self.wall_contact(sim, g, dt, out)
+            if sim.couplings:
+                self.contact(sim, g, dt, out)
+                for c in sim.couplings:
+                    c.finish(sim, dt, time)
             grid.dm_with_dof(self.ncol * dim).globalToLocal(self.out_glob, self.out_loc)
             loc = self.out_loc.getArray(readonly=True).reshape(-1, self.ncol * dim)
 
@@ -462,9 +464,10 @@ class ExplicitStepper:
         return grid_update_euler(g, sim.assembly.o_fext, self.mask, self.vbc, self.resid, dt,
                                  sim.mass_tol, self.damping, self.local_damping, out)
 
-    def wall_contact(self, sim, g, dt, out):
-        """The frictional walls' correction of v^{n+1} and a = (v^{n+1} - v^n)/dt."""
-        sim.walls.apply(g, out, sim.dim, sim.mass_tol, 1.0 / dt, -1, 0.0)
+    def contact(self, sim, g, dt, out):
+        """The couplings' correction of v^{n+1} and a = (v^{n+1} - v^n)/dt."""
+        for c in sim.couplings:
+            c.apply(g, out, sim.dim, sim.mass_tol, 1.0 / dt, -1, 0.0)
 
     def particle_update(self, sim, cache, loc, dt):
         parts = sim.particles
@@ -511,8 +514,8 @@ class ExplicitStepper:
         """What the next step depends on beyond the particle fields (checkpoints)."""
         state = {"stepper": self.name, "vmax": self.vmax, "external_work": self.external_work,
                  "started": int(self.started)}
-        if self.walls is not None:
-            state["wall_friction"] = float(self.walls.dissipated[0])
+        for c in self.couplings_list:
+            state.update(c.state())
         return state
 
     def restore_checkpoint_state(self, states, rank, same_layout):
@@ -521,8 +524,8 @@ class ExplicitStepper:
         from petscmpm.io.checkpoint import rank_share
 
         self.external_work = rank_share(states, "external_work", rank, same_layout)
-        if self.walls is not None:
-            self.walls.dissipated[0] = rank_share(states, "wall_friction", rank, same_layout)
+        for c in self.couplings_list:
+            c.restore_state(states, rank, same_layout)
         if states[0].get("stepper") == self.name:
             self.vmax = float(states[0]["vmax"])
             self.started = bool(states[0]["started"])
@@ -614,13 +617,14 @@ class GenAlphaStepper(ExplicitStepper):
                                     sim.mass_tol, self.damping, self.local_damping, p.alpha_m,
                                     p.beta, p.gamma, out)
 
-    def wall_contact(self, sim, g, dt, out):
-        """The walls' correction dv of v^{n+1}: a^{n+1} by dv/(gamma dt) (from v^{n+1} =
+    def contact(self, sim, g, dt, out):
+        """The couplings' correction dv of v^{n+1}: a^{n+1} by dv/(gamma dt) (from v^{n+1} =
         v^n + dt((1-gamma) a^n + gamma a^{n+1})) and the Newmark displacement rate by
         dt beta dv/(gamma dt)."""
         p = self.params
-        sim.walls.apply(g, out, sim.dim, sim.mass_tol, 1.0 / (p.gamma * dt), 4 * sim.dim,
-                        p.beta / p.gamma)
+        for c in sim.couplings:
+            c.apply(g, out, sim.dim, sim.mass_tol, 1.0 / (p.gamma * dt), 4 * sim.dim,
+                    p.beta / p.gamma)
 
     def particle_update(self, sim, cache, loc, dt):
         p = self.params
