@@ -41,7 +41,9 @@ def _builtin(kind: str) -> dict:
             "implicit": "petscmpm.steppers.implicit:ImplicitStepper",
         },
         "cases": {"scene": "petscmpm.scene:Scene", "footing": "petscmpm.footing:Footing",
-                  "consolidation": "petscmpm.consolidation:Consolidation"},
+                  "consolidation": "petscmpm.consolidation:Consolidation",
+                  "fall_cone": "petscmpm.fall_cone:FallCone",
+                  "quickness": "petscmpm.quickness:Quickness"},
     }[kind]
 
 

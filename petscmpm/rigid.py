@@ -42,6 +42,9 @@ from petscmpm.options import Option
 from petscmpm.walls import CONTACT_FRICTION
 
 MOTIONS = ("prescribed", "free")
+CONTACT_GAP = Option("contact_gap", "real", 0.0, "rigid contact: nodes within this distance "
+                     "outside a rigid body's surface, in cell sizes h, count as in contact "
+                     "(0: only nodes inside it)", minimum=0.0)
 
 
 def rigid_options(prefix):
@@ -183,8 +186,10 @@ class RigidBody:
                 self.velocity[0] = 0.0  # on the axis of revolution: along z only
 
     @classmethod
-    def at_rest(cls, name, vertices, mu):
-        """A fixed rigid body of a case (no options): the polygon ``vertices``."""
+    def make(cls, name, vertices, mu, motion="prescribed", mass=0.0, velocity=(0.0, 0.0),
+             history=""):
+        """A rigid body a case builds itself (no -body_ options): the polygon ``vertices``;
+        prescribed bodies keep ``velocity``, free ones start with it."""
         b = cls.__new__(cls)
         b.name, b.prefix, b.mu = name, f"body_{name}_", mu
         P = np.ascontiguousarray(vertices, dtype=float)
@@ -192,11 +197,19 @@ class RigidBody:
         b.P = P if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) > 0 else P[::-1].copy()
         b.spec = "polygon:" + ",".join(f"{c:g}" for c in b.P.reshape(-1))
         b.area, b.centroid = _polygon_moments(b.P)
-        b.motion, b.table, b.mass = "prescribed", VelocityTable("0,0", ""), 0.0
-        b.offset, b.velocity = np.zeros(2), np.zeros(2)
+        b.motion, b.mass = motion, float(mass)
+        b.mass_option, b.density = float(mass), 0.0
+        b.table = VelocityTable(f"{velocity[0]!r},{velocity[1]!r}", "") \
+            if motion == "prescribed" else None
+        b.offset, b.velocity = np.zeros(2), np.array(velocity, float)
         b.force, b.acceleration = np.zeros(2), np.zeros(2)
-        b.friction_work, b.history_file = 0.0, ""
+        b.friction_work, b.history_file = 0.0, history
         return b
+
+    @classmethod
+    def at_rest(cls, name, vertices, mu):
+        """A fixed rigid body of a case."""
+        return cls.make(name, vertices, mu)
 
     # ------------------------------------------------------------- history
     def open_history(self, sim):
@@ -207,7 +220,7 @@ class RigidBody:
         if sim.mpi.rank == 0 and not sim.continuing:
             with open(self.history_file, "w") as fh:
                 fh.write("time,x,y,vx,vy,ax,ay,fx,fy\n")
-                fh.write(self._row(sim.time))
+                fh.write(self._row(0.0))
 
     def _row(self, time):
         vals = [time, *self.position(), *self.velocity, *self.acceleration, *self.force]
@@ -247,8 +260,9 @@ class RigidBody:
 class RigidContact:
     """Every rigid body of a run as one coupling of the explicit steppers."""
 
-    def __init__(self, bodies):
+    def __init__(self, bodies, gap=0.0):
         self.bodies = list(bodies)
+        self.gap = gap  # [m]
         self.xy = None
         self._impulse = np.zeros((len(self.bodies), 3))  # this rank's [px, py, friction]
         self._friction = 0.0  # this rank's frictional dissipation (per radian if axisym.)
@@ -256,14 +270,15 @@ class RigidContact:
 
     def setup(self, sim):
         self.xy = np.ascontiguousarray(sim.grid.owned_node_coordinates().reshape(-1, 2))
+        self.axis = bool(sim.geometry.hoop)
         for b in self.bodies:
             b.setup(sim)
 
-    def apply(self, g, out, dim, mtol, a_scale, u_col, u_scale):
+    def apply(self, g, out, dim, mtol, a_scale, u_col, u_scale, mask):
         self._impulse[:] = 0.0
         for k, b in enumerate(self.bodies):
-            rigid_contact(self.xy, b.P, b.offset, b.velocity, b.mu, g, mtol, out, dim,
-                          a_scale, u_col, u_scale, self._impulse[k])
+            rigid_contact(self.xy, b.P, b.offset, b.velocity, b.mu, self.gap, self.axis, g,
+                          mtol, out, dim, a_scale, u_col, u_scale, mask, self._impulse[k])
         self._friction += float(self._impulse[:, 2].sum())
 
     def finish(self, sim, dt, time):
@@ -335,20 +350,25 @@ def read_rigid_bodies(reader, dim, names, base_dir, deformable):
 
 
 @nb.njit(cache=True)
-def polygon_distance(P, x, y):
+def polygon_distance(P, x, y, axis):
     """(signed distance, outward normal nx, ny) of the point (x, y) to the closed
     counter-clockwise polygon P: negative inside (even-odd rule), the normal pointing out
-    of the polygon at the nearest boundary point."""
+    of the polygon at the nearest boundary point.  ``axis`` (axisymmetric runs): edges on
+    r = 0 are not surface (the body continues by symmetry), and points on the axis are
+    tested just off it."""
     nv = P.shape[0]
     best = np.inf
     nx = ny = 0.0
     inside = False
+    xt = max(x, 1e-12 * (abs(y) + 1.0)) if axis else x
     for k in range(nv):
         ax, ay = P[k, 0], P[k, 1]
         bx, by = P[(k + 1) % nv, 0], P[(k + 1) % nv, 1]
         if (ay > y) != (by > y):
-            if x < ax + (y - ay) * (bx - ax) / (by - ay):
+            if xt < ax + (y - ay) * (bx - ax) / (by - ay):
                 inside = not inside
+        if axis and ax == 0.0 and bx == 0.0:
+            continue
         ex, ey = bx - ax, by - ay
         L2 = ex * ex + ey * ey
         t = min(max(((x - ax) * ex + (y - ay) * ey) / L2, 0.0), 1.0)
@@ -368,26 +388,39 @@ def polygon_distance(P, x, y):
 
 
 @nb.njit(cache=True)
-def rigid_contact(xy, P, off, V, mu, g, mtol, out, dim, a_scale, u_col, u_scale, acc):
+def rigid_contact(xy, P, off, V, mu, gap, axis, g, mtol, out, dim, a_scale, u_col, u_scale,
+                  mask, acc):
     """The module doc's correction at the owned nodes ``xy`` inside the polygon P + off
-    moving at V; acc[:] += [sum m dv_x, sum m dv_y, frictional dissipation]."""
+    moving at V; acc[:] += [sum m dv_x, sum m dv_y, frictional dissipation].  Components
+    the boundary conditions constrain (``mask`` 0: the axis, a fixed face) keep their
+    values (the reaction there is the constraint's, not the body's)."""
     for i in range(xy.shape[0]):
         m = g[i, 0]
         if m <= mtol:
             continue
-        phi, nx, ny = polygon_distance(P, xy[i, 0] - off[0], xy[i, 1] - off[1])
-        if phi > 0.0:
+        phi, nx, ny = polygon_distance(P, xy[i, 0] - off[0], xy[i, 1] - off[1], axis)
+        if phi > gap:
             continue
         rx, ry = out[i, 0] - V[0], out[i, 1] - V[1]
         vn = rx * nx + ry * ny
         if vn >= 0.0:
             continue  # separating: no adhesion
         dvn = -vn
-        tx, ty = rx - vn * nx, ry - vn * ny
-        slip = math.hypot(tx, ty)
-        dvt = min(mu * dvn, slip)
-        f = 1.0 - dvt / slip if slip > 0.0 else 1.0
-        dvx, dvy = tx * f - rx, ty * f - ry
+        dvt = 0.0
+        slip = 0.0
+        f = 1.0
+        if mask[i, 0] > 0.0 and mask[i, 1] > 0.0:
+            tx, ty = rx - vn * nx, ry - vn * ny
+            slip = math.hypot(tx, ty)
+            dvt = min(mu * dvn, slip)
+            f = 1.0 - dvt / slip if slip > 0.0 else 1.0
+            dvx, dvy = tx * f - rx, ty * f - ry
+        else:  # one free component (the axis, a roller): it alone removes the approach
+            mx, my = nx * mask[i, 0], ny * mask[i, 1]
+            den = mx * nx + my * ny
+            if den < 1e-12:
+                continue
+            dvx, dvy = dvn * mx / den, dvn * my / den
         out[i, 0] += dvx
         out[i, 1] += dvy
         out[i, dim] += dvx * a_scale

@@ -197,9 +197,10 @@ class Simulation:
                 raise UserError(f"option -body_{rigid[0].name}_rigid: value 'true' is not "
                                 f"allowed with -mpm_stepper {get('mpm_stepper')}; rigid "
                                 "bodies need explicit or genalpha")
-            from petscmpm.rigid import RigidContact
+            from petscmpm.rigid import CONTACT_GAP, RigidContact
 
-            self.couplings.append(RigidContact(rigid))
+            reader.declare(CONTACT_GAP)
+            self.couplings.append(RigidContact(rigid, reader.get("contact_gap") * self.h))
         self.stepper = stepper_cls(reader, self)
         uses_solver = getattr(self.stepper, "uses_solver", False)
         # in a run of stages a solver option counts as used if any stage had a solver

@@ -96,17 +96,18 @@ class FrictionWalls:
 
         self.dissipated[0] = rank_share(states, "wall_friction", rank, same_layout)
 
-    def apply(self, g, out, dim, mtol, a_scale, u_col, u_scale):
+    def apply(self, g, out, dim, mtol, a_scale, u_col, u_scale, mask):
         """Correct v^{n+1} (out[:, :dim]), the acceleration (out[:, dim:2 dim], by dv
-        a_scale) and, if u_col >= 0, the displacement rate (out[:, u_col:], by dv u_scale)."""
+        a_scale) and, if u_col >= 0, the displacement rate (out[:, u_col:], by dv u_scale);
+        components the boundary conditions constrain (``mask`` 0) keep their values."""
         for _, axis, sign, mu, nodes in self.faces:
             wall_contact(nodes, dim, axis, sign, mu, g, mtol, out, a_scale, u_col, u_scale,
-                         self.dissipated)
+                         mask, self.dissipated)
 
 
 @nb.njit(cache=True)
 def wall_contact(nodes, dim, axis, sign, mu, g, mtol, out, a_scale, u_col, u_scale,
-                 dissipated):
+                 mask, dissipated):
     """The module doc's correction on the owned ``nodes`` of one face (g: P2G, mass in
     column 0; out: grid-update columns, v^{n+1} first); adds the frictional dissipation
     to ``dissipated[0]``."""
@@ -119,12 +120,14 @@ def wall_contact(nodes, dim, axis, sign, mu, g, mtol, out, a_scale, u_col, u_sca
         vn = sign * out[i, axis]
         if vn >= 0.0:
             continue  # at rest on the wall or leaving it
-        dvn = -vn
+        dvn = -vn * mask[i, axis]
+        if dvn == 0.0:
+            continue  # the face's own condition holds the normal component
         out[i, axis] += sign * dvn
         out[i, dim + axis] += sign * dvn * a_scale
         if u_col >= 0:
             out[i, u_col + axis] += sign * dvn * u_scale
-        if dim == 2:
+        if dim == 2 and mask[i, t] > 0.0:
             vt = out[i, t]
             slip = abs(vt)
             dvt = min(mu * dvn, slip)

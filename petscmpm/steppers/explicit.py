@@ -467,7 +467,7 @@ class ExplicitStepper:
     def contact(self, sim, g, dt, out):
         """The couplings' correction of v^{n+1} and a = (v^{n+1} - v^n)/dt."""
         for c in sim.couplings:
-            c.apply(g, out, sim.dim, sim.mass_tol, 1.0 / dt, -1, 0.0)
+            c.apply(g, out, sim.dim, sim.mass_tol, 1.0 / dt, -1, 0.0, self.mask)
 
     def particle_update(self, sim, cache, loc, dt):
         parts = sim.particles
@@ -624,7 +624,7 @@ class GenAlphaStepper(ExplicitStepper):
         p = self.params
         for c in sim.couplings:
             c.apply(g, out, sim.dim, sim.mass_tol, 1.0 / (p.gamma * dt), 4 * sim.dim,
-                    p.beta / p.gamma)
+                    p.beta / p.gamma, self.mask)
 
     def particle_update(self, sim, cache, loc, dt):
         p = self.params
