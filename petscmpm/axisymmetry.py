@@ -9,15 +9,17 @@ quantity of a particle is per radian,
 (R_p the initial radius, field ``r0``; det F of the (r, z) block times the hoop stretch
 F_tt = r_p / R_p).  The weak form adds the hoop strain rate and the hoop stress,
 
-    D_tt = v_r / r  ->  L_tt,p = sum_i N_ip v_r,i / r_p               (the velocity gradient's
-                                                                       out-of-plane entry)
-    f^int_r,i -= sum_p V_p sigma_tt,p N_ip / r_p                     (the -sigma_tt N V / r term)
+    D_tt = v_r / r  ->  L_tt,p = sum_i N_ip v_r,i / rbar_p         (the velocity gradient's
+                                                                     out-of-plane entry)
+    f^int_r,i -= sum_p V_p sigma_tt,p N_ip / rbar_p                (the -sigma_tt N V / r term)
 
-both at the particle's centre radius r_p at the start of the step (no division by zero:
-particle centres have r_p > 0; nodes on the axis get the symmetry condition v_r = 0, the
-roller of the xmin face).  Materials read L_tt from a fifth column of L (plane strain: no
-such column, L_tt = 0) and keep sigma_tt in ``stress_zz``.  Totals reported in summaries
-(mass, energies, momenta) are 2 pi times the per-radian sums.
+both at the radius the weights see, rbar_p = sum_i N_ip r_i, at the start of the step: r_p
+itself wherever the shape functions reproduce linear fields; where a uGIMP domain crosses
+the axis (its nodes beyond r = 0 do not exist) v_r / r_p would grow without bound as
+r_p -> 0 while v_r / rbar_p tends to dv_r/dr.  Nodes on the axis get the symmetry
+condition v_r = 0, the roller of the xmin face.  Materials read L_tt from a fifth column
+of L (plane strain: no such column, L_tt = 0) and keep sigma_tt in ``stress_zz``.  Totals
+reported in summaries (mass, energies, momenta) are 2 pi times the per-radian sums.
 """
 
 from __future__ import annotations
@@ -25,7 +27,6 @@ from __future__ import annotations
 import math
 
 import numba as nb
-import numpy as np
 
 from petscmpm.errors import UserError
 from petscmpm.options import Option
@@ -58,9 +59,6 @@ class Plane:
     def weight(self, particles):
         """Seeded volumes and masses stay per unit thickness."""
 
-    def record(self, x):
-        """No radius to keep."""
-
     def describe(self):
         return {"geometry": self.name}
 
@@ -71,9 +69,6 @@ class Axisymmetric:
     name = "axisymmetric"
     hoop = True
     total_factor = 2.0 * math.pi
-
-    def __init__(self):
-        self._r = np.zeros(0)
 
     def fields(self):
         return [("r0", 1, REAL)]
@@ -126,16 +121,11 @@ class Axisymmetric:
             v0[:, 0] *= x[:, 0]
             m[:, 0] *= x[:, 0]
 
-    def record(self, x):
-        """The radii at the start of the step (those the shape functions were taken at)."""
-        n = x.shape[0]
-        if self._r.shape[0] < n:
-            self._r = np.zeros(int(n * 1.25) + 16)
-        self._r[:n] = x[:, 0]
-
-    def hoop_rate(self, cache, grid_local, col, L):
-        """L[:, 4] = sum_i N_ip v_r,i / r_p of grid column ``col`` (the hoop strain rate)."""
-        hoop_rate(cache.idx, cache.w, grid_local, col, self._r[:L.shape[0]], L)
+    def hoop_rate(self, cache, grid_local, col, L, grid):
+        """L[:, 4] = sum_i N_ip v_r,i / rbar_p of grid column ``col`` (the hoop strain
+        rate), rbar_p = sum_i N_ip r_i."""
+        hoop_rate(cache.idx, cache.w, grid_local, col, grid.lo[0], grid.h, grid.ghost_start[0],
+                  grid.ghost_size[0], L)
 
     def describe(self):
         return {"geometry": self.name, "totals_factor": self.total_factor}
@@ -150,11 +140,18 @@ def make(reader, dim):
 
 
 @nb.njit(cache=True)
-def hoop_rate(idx, w, grid, col, r, L):
-    """L_p[4] = sum_k w_pk v_r(node k) / r_p (D_tt = v_r / r at the particle)."""
+def hoop_rate(idx, w, grid, col, lo, h, gstart, gsize, L):
+    """L_p[4] = sum_k w_pk v_r(node k) / rbar_p with rbar_p = sum_k w_pk r_k (D_tt = v_r / r
+    at the radius the weights see: r_p where they reproduce linear fields; a uGIMP domain
+    that crosses the axis loses the weight of the nodes beyond it, and v_r / r_p would
+    grow without bound as r_p -> 0 while v_r / rbar_p stays v_r'(0)).  On the axis itself
+    (rbar = 0: all weight on r = 0 nodes) D_tt = dv_r/dr, its limit."""
     n, nn = w.shape
     for p in range(n):
         s = 0.0
+        rbar = 0.0
         for k in range(nn):
-            s += w[p, k] * grid[idx[p, k], col]
-        L[p, 4] = s / r[p]
+            i = idx[p, k]
+            s += w[p, k] * grid[i, col]
+            rbar += w[p, k] * (lo + h * (i % gsize + gstart))
+        L[p, 4] = s / rbar if rbar > 1e-12 * h else L[p, 0]

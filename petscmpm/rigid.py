@@ -394,9 +394,12 @@ def rigid_contact(xy, P, off, V, mu, gap, axis, g, mtol, out, dim, a_scale, u_co
     moving at V; acc[:] += [sum m dv_x, sum m dv_y, frictional dissipation].  Components
     the boundary conditions constrain (``mask`` 0: the axis, a fixed face) keep their
     values (the reaction there is the constraint's, not the body's)."""
+    # the body's bounding box, widened by the gap: nodes outside it cannot be in contact
+    x0, x1 = P[:, 0].min() + off[0] - gap, P[:, 0].max() + off[0] + gap
+    y0, y1 = P[:, 1].min() + off[1] - gap, P[:, 1].max() + off[1] + gap
     for i in range(xy.shape[0]):
         m = g[i, 0]
-        if m <= mtol:
+        if m <= mtol or xy[i, 0] < x0 or xy[i, 0] > x1 or xy[i, 1] < y0 or xy[i, 1] > y1:
             continue
         phi, nx, ny = polygon_distance(P, xy[i, 0] - off[0], xy[i, 1] - off[1], axis)
         if phi > gap:

@@ -55,7 +55,7 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
     ``body`` (n, dim) or (0, dim); ``mode`` bits MASS_MOMENTUM and FORCES select the blocks.
     Axisymmetric runs (petscmpm.axisymmetry) pass the initial radii ``r0`` (n, 1) and the
     hoop stresses ``szz`` (n, 1): V_p = V_p^0 det F r_p / R_p and f^int_r,i -= V_p
-    sigma_tt w_ip / r_p; plane runs pass (0, 1) arrays.
+    sigma_tt w_ip / rbar_p, rbar_p = sum_i w_ip r_i; plane runs pass (0, 1) arrays.
     Returns the first particle touching a node outside ``out`` (it is skipped: a particle
     the migration did not bring home), or -1.
     """
@@ -76,7 +76,14 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
         hoop_force = 0.0
         if hoop:
             vol *= x[p, 0] / r0[p, 0]  # hoop stretch F_tt = r / R
-            hoop_force = vol * szz[p, 0] / x[p, 0]
+            # 1/r at the radius the weights see, rbar = sum_i w_ip r_i (= r_p where they
+            # reproduce linear fields; > 0 and consistent when a GIMP domain crosses the axis)
+            rbar = 0.0
+            for k in range(nn):
+                node_offset(idx[p, k], x[p], lo, h, gstart, gsize, dim, r)
+                rbar += w[p, k] * (x[p, 0] + r[0])
+            if rbar > 1e-12 * h:
+                hoop_force = vol * szz[p, 0] / rbar
         if mode & MASS_MOMENTUM and affine_kind == AFFINE_GIVEN:
             for a in range(dim * dim):
                 C[a] = affine[p, a]

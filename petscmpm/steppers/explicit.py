@@ -381,7 +381,7 @@ class ExplicitStepper:
         if not have_l:
             transfer.velocity_gradient(cache.idx, cache.gw, vloc, col, L)
         if self.geometry.hoop:
-            self.geometry.hoop_rate(cache, vloc, col, L)
+            self.geometry.hoop_rate(cache, vloc, col, L, sim.grid)
         if self.antilocking is not None:
             self.antilocking.apply(sim, cache, L)
         sim.material.update(parts, L, dt)
@@ -396,7 +396,6 @@ class ExplicitStepper:
             cache.resize(n)
             with parts.access("x") as x:
                 sim.shape.evaluate(grid, x, cache, sim.particles)
-                self.geometry.record(x)
                 if self.antilocking is not None:
                     self.antilocking.locate(sim, x)
         if sim.filter is not None:
