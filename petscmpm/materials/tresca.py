@@ -105,6 +105,14 @@ def _tresca_return(a, b, c, G, su_rate, xi, inv_st, xi95):
     return mean + f * sd, mean - f * sd, f * c, dxi, f, tau, sd, c
 
 
+@nb.njit(cache=True, inline="always")
+def _parameters(lame, prm, p):
+    """(lambda, mu, s_u,ref, beta, gamma_dot_ref, 1/S_t, xi_95) of particle p."""
+    q = row(lame, p)
+    r = row(prm, p)
+    return (lame[q, 0], lame[q, 1], prm[r, 0], prm[r, 1], prm[r, 2], prm[r, 3], prm[r, 4])
+
+
 @nb.njit(cache=True)
 def _update(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate):
     """F, stress (n, 4), out-of-plane stress szz, xi and the shear strain rate, in place;
@@ -112,11 +120,7 @@ def _update(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate):
     xi_95] (PARAMS): one, or one per particle."""
     Fn = np.empty(4)
     for p in range(stress.shape[0]):
-        q = row(lame, p)
-        lam, mu = lame[q, 0], lame[q, 1]
-        q = row(prm, p)
-        su_ref, beta, rate_ref, inv_st, xi95 = (prm[q, 0], prm[q, 1], prm[q, 2], prm[q, 3],
-                                                prm[q, 4])
+        lam, mu, su_ref, beta, rate_ref, inv_st, xi95 = _parameters(lame, prm, p)
         update_f_row(L, dt, F, p, 2, Fn)
         d00, d11 = L[p, 0], L[p, 3]
         d01 = 0.5 * (L[p, 1] + L[p, 2])
@@ -154,11 +158,7 @@ def _update_axisymmetric(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rat
     out = np.empty(4)
     M = np.empty((4, 4))
     for p in range(stress.shape[0]):
-        q = row(lame, p)
-        lam, mu = lame[q, 0], lame[q, 1]
-        q = row(prm, p)
-        su_ref, beta, rate_ref, inv_st, xi95 = (prm[q, 0], prm[q, 1], prm[q, 2], prm[q, 3],
-                                                prm[q, 4])
+        lam, mu, su_ref, beta, rate_ref, inv_st, xi95 = _parameters(lame, prm, p)
         update_f_row(L, dt, F, p, 2, Fn)
         d00, d11, dzz = L[p, 0], L[p, 3], L[p, 4]
         d01 = 0.5 * (L[p, 1] + L[p, 2])
