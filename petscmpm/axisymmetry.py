@@ -131,6 +131,15 @@ class Axisymmetric:
         return {"geometry": self.name, "totals_factor": self.total_factor}
 
 
+def require(reader, case_name):
+    """A case that is axisymmetric by nature refuses -mpm_geometry plane (before the
+    simulation reads it)."""
+    reader.declare(*OPTIONS)
+    if reader.get("mpm_geometry") != "axisymmetric":
+        raise UserError("option -mpm_geometry: value 'plane' is not allowed with case "
+                        f"{case_name}; use axisymmetric")
+
+
 def make(reader, dim):
     """The geometry of this run from ``-mpm_geometry`` (1D runs are plane)."""
     reader.declare(*OPTIONS)

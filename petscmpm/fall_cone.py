@@ -62,12 +62,9 @@ class FallCone(Scene):
                 raise UserError(f"option -cone_factor: missing; give the cone factor K for "
                                 f"-cone_angle {self.angle:g} (known: 30 and 60 deg)")
         self.K = K
-        from petscmpm.axisymmetry import OPTIONS as GEOMETRY
+        from petscmpm.axisymmetry import require
 
-        reader.declare(*GEOMETRY)
-        if reader.get("mpm_geometry") != "axisymmetric":
-            raise UserError("option -mpm_geometry: value 'plane' is not allowed with case "
-                            "fall_cone; use axisymmetric")
+        require(reader, "fall_cone")
         self.clay = self.bodies[0]
         self.surface = float(self.clay.region.hi[1])
         self.tip = self.surface if math.isnan(tip) else tip
@@ -77,7 +74,8 @@ class FallCone(Scene):
         self.cone = RigidBody.make("cone", [(0.0, z0), (r_top, z0 + self.length),
                                             (0.0, z0 + self.length)],
                                    reader.get("contact_friction"), motion="free",
-                                   mass=self.mass, history=history)
+                                   mass=self.mass, history=history,
+                                   history_option="cone_history")
         self.rigid.append(self.cone)
         self.depth_max = 0.0
         self.time_max = 0.0

@@ -44,12 +44,9 @@ class Quickness(Scene):
         super().__init__(reader, dim)
         reader.add_prefix("quickness_")
         self.speed, self.wall, mould_h = self.read_options(reader, OPTIONS)
-        from petscmpm.axisymmetry import OPTIONS as GEOMETRY
+        from petscmpm.axisymmetry import require
 
-        reader.declare(*GEOMETRY)
-        if reader.get("mpm_geometry") != "axisymmetric":
-            raise UserError("option -mpm_geometry: value 'plane' is not allowed with case "
-                            "quickness; use axisymmetric")
+        require(reader, "quickness")
         self.clay = self.bodies[0]
         lo, hi = self.clay.region.lo, self.clay.region.hi
         if lo[0] != 0.0:

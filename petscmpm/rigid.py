@@ -75,11 +75,14 @@ def _polygon_of(region, option, spec):
     else:
         raise UserError(f"option -{option}: value {spec!r} is not allowed for a rigid body; "
                         "use box:, polygon: or disk:")
+    return _counter_clockwise(P)
+
+
+def _counter_clockwise(P):
+    """The vertices as a contiguous counter-clockwise array (shoelace sign)."""
     P = np.ascontiguousarray(P, dtype=float)
     x, y = P[:, 0], P[:, 1]
-    if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:
-        P = np.ascontiguousarray(P[::-1])
-    return P
+    return P if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) > 0 else P[::-1].copy()
 
 
 def _polygon_moments(P):
@@ -152,6 +155,7 @@ class RigidBody:
         self.acceleration = np.zeros(2)
         self.friction_work = 0.0  # [J, total]
         self.history_file = reader.get(pre + "history")
+        self.history_option = pre + "history"
         self.table = None
         self.mass = 0.0
         if self.motion == "prescribed":
@@ -187,14 +191,12 @@ class RigidBody:
 
     @classmethod
     def make(cls, name, vertices, mu, motion="prescribed", mass=0.0, velocity=(0.0, 0.0),
-             history=""):
+             history="", history_option=""):
         """A rigid body a case builds itself (no -body_ options): the polygon ``vertices``;
         prescribed bodies keep ``velocity``, free ones start with it."""
         b = cls.__new__(cls)
         b.name, b.prefix, b.mu = name, f"body_{name}_", mu
-        P = np.ascontiguousarray(vertices, dtype=float)
-        x, y = P[:, 0], P[:, 1]
-        b.P = P if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) > 0 else P[::-1].copy()
+        b.P = _counter_clockwise(vertices)
         b.spec = "polygon:" + ",".join(f"{c:g}" for c in b.P.reshape(-1))
         b.area, b.centroid = _polygon_moments(b.P)
         b.motion, b.mass = motion, float(mass)
@@ -204,6 +206,7 @@ class RigidBody:
         b.offset, b.velocity = np.zeros(2), np.array(velocity, float)
         b.force, b.acceleration = np.zeros(2), np.zeros(2)
         b.friction_work, b.history_file = 0.0, history
+        b.history_option = history_option or b.prefix + "history"
         return b
 
     @classmethod
@@ -216,7 +219,7 @@ class RigidBody:
         """Start the CSV (a continued run appends)."""
         if not self.history_file:
             return
-        sim.check_paths({self.prefix + "history": self.history_file})
+        sim.check_paths({self.history_option: self.history_file})
         if sim.mpi.rank == 0 and not sim.continuing:
             with open(self.history_file, "w") as fh:
                 fh.write("time,x,y,vx,vy,ax,ay,fx,fy\n")

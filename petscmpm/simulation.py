@@ -181,22 +181,23 @@ class Simulation:
 
         # couplings between the material and walls or rigid bodies (after the grid update)
         self.couplings = []
+
+        def need_couplings(option, value, what):
+            if not getattr(stepper_cls, "couplings", False):
+                raise UserError(f"option -{option}: value '{value}' is not allowed with "
+                                f"-mpm_stepper {get('mpm_stepper')}; {what} need explicit or "
+                                "genalpha")
+
         friction = [f for f, k in bcs.items() if isinstance(k, tuple)]
         if friction:
-            if not getattr(stepper_cls, "couplings", False):
-                raise UserError(f"option -mpm_bc_{friction[0]}: value 'friction:"
-                                f"{bcs[friction[0]][1]:g}' is not allowed with -mpm_stepper "
-                                f"{get('mpm_stepper')}; frictional walls need explicit or "
-                                "genalpha")
+            need_couplings(f"mpm_bc_{friction[0]}", f"friction:{bcs[friction[0]][1]:g}",
+                           "frictional walls")
             from petscmpm.walls import FrictionWalls
 
             self.couplings.append(FrictionWalls(self.grid))
         rigid = self.case.rigid_bodies()
         if rigid:
-            if not getattr(stepper_cls, "couplings", False):
-                raise UserError(f"option -body_{rigid[0].name}_rigid: value 'true' is not "
-                                f"allowed with -mpm_stepper {get('mpm_stepper')}; rigid "
-                                "bodies need explicit or genalpha")
+            need_couplings(f"body_{rigid[0].name}_rigid", "true", "rigid bodies")
             from petscmpm.rigid import CONTACT_GAP, RigidContact
 
             reader.declare(CONTACT_GAP)
@@ -359,12 +360,11 @@ class Simulation:
         sum_p m_p x_p x v_p.  Collective."""
         with self.particles.access("mass", "x", "v") as (m, x, v):
             lin = (m * v).sum(axis=0)
-            if self.mpi.rank == 0:  # free rigid bodies: totals, counted once
-                for c in self.couplings:
-                    lin = lin + c.momentum() / self.geometry.total_factor
             ang = float((m[:, 0] * (x[:, 0] * v[:, 1] - x[:, 1] * v[:, 0])).sum()) \
                 if self.dim == 2 else 0.0
         tot = self.mpi.allreduce(np.concatenate([lin, [ang]])) * self.geometry.total_factor
+        for c in self.couplings:  # free rigid bodies: totals already, the same on every rank
+            tot[: self.dim] += c.momentum()
         out = {"linear": tot[: self.dim].tolist()}
         if self.dim == 2 and not self.geometry.hoop:
             out["angular"] = float(tot[-1])

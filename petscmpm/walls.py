@@ -86,7 +86,7 @@ class FrictionWalls:
         return 0.0
 
     def momentum(self):
-        return 0.0
+        return np.zeros(2)
 
     def state(self):
         return {"wall_friction": float(self.dissipated[0])}

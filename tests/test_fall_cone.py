@@ -17,7 +17,8 @@ def _cone(h, **extra):
 def test_fall_cone_stops_and_its_strength_approaches_the_model_under_refinement():
     # Claim: the 30 deg - 100 g cone dropped on clay of s_u,ref = 2757.6 Pa (w = 51 %)
     # stops (the depth at the end within 1 % of the largest, reached at 0.116, 0.085 and
-    # 0.087 s; at 1 mm before 0.1 s: Hazell's 19.5 mm took about 0.1 s) and s_u,calc = K m g / d^2 over s_u,model falls towards 1 as
+    # 0.087 s; at 1 mm before 0.1 s: Hazell's 19.5 mm took about 0.1 s) and s_u,calc =
+    # K m g / d^2 over s_u,model falls towards 1 as
     # h halves: measured (MUSL, uGIMP, node anti-locking, 2x2 per cell) 1.767, 1.179, 0.984
     # at h = 4, 2, 1 mm (depth 14.4, 17.6, 19.3 mm; Hazell 19.5 mm).  Bounds: the ratio
     # falls as h halves and is within 10 % of 1 at 1 mm (3 min on 2 ranks).
