@@ -19,10 +19,19 @@ all particles (collective, no gather):
                     particle is slower than ``-landslide_rest_speed`` (0.01 m/s);
                     ``time_at_rest_s`` counts from the reference time (None until then)
 
+    stress oscillation (the seed's Fig. 43: particles of the debris whose vertical stress
+                    alternates in sign) = the mass-weighted RMS, over the moved particles,
+                    of the deviation of sigma_yy from the mass-weighted mean of the moved
+                    particles in the same grid cell, sqrt(sum m (s - s_c)^2 / sum m) [Pa],
+                    and the share of the moved mass in vertical tension (sigma_yy > 0)
+
 Summary ``landslide.{retrogression_m, runout_m, peak_velocity, peak_particle_speed,
-time_at_rest_s, max_displacement_m, moved_mass, reference_time_s}``; ``-landslide_history
-FILE`` writes one CSV row per step (time, the moving mass's speed, the largest speed, the
-kinetic energy, retrogression, run-out, the largest displacement).
+time_at_rest_s, max_displacement_m, moved_mass, reference_time_s, stress_oscillation_pa,
+stress_oscillation_max_pa, tension_share}`` (the oscillation as the RMS over the steps
+with a moving mass, and its largest value; the tension share's mean over those steps);
+``-landslide_history FILE`` writes one CSV row per step (time, the moving mass's speed, the
+largest speed, the kinetic energy, retrogression, run-out, the largest displacement, the
+stress oscillation, the tension share).
 """
 
 from __future__ import annotations
@@ -70,9 +79,11 @@ class Landslide(Scene):
                             "toe must lie on the other side of the slope than the crest "
                             f"(-landslide_crest {self.crest:g})")
         self.facing = 1.0 if self.toe > self.crest else -1.0
+        self._cells = np.zeros((0, 2))  # per owned cell: moved mass, moved mass x sigma_yy
         self.track = {"ref_time": -1.0, "retrogression": 0.0, "runout": 0.0, "peak": 0.0,
                       "peak_particle": 0.0, "rest_time": -1.0, "max_disp": 0.0,
-                      "moved_mass": 0.0}
+                      "moved_mass": 0.0, "osc_sq_sum": 0.0, "osc_max": 0.0,
+                      "tension_sum": 0.0, "osc_steps": 0.0}
 
     def fields(self):
         return super().fields() + [("x_ref", self.dim, REAL)]
@@ -83,7 +94,8 @@ class Landslide(Scene):
             xr[:] = x
         t = self.track
         t.update(ref_time=time, retrogression=0.0, runout=0.0, peak=0.0, peak_particle=0.0,
-                 rest_time=-1.0, max_disp=0.0, moved_mass=0.0)
+                 rest_time=-1.0, max_disp=0.0, moved_mass=0.0, osc_sq_sum=0.0, osc_max=0.0,
+                 tension_sum=0.0, osc_steps=0.0)
 
     def after_setup(self, sim):
         super().after_setup(sim)
@@ -95,7 +107,7 @@ class Landslide(Scene):
         if self.history and sim.mpi.rank == 0 and not sim.continuing:
             with open(self.history, "w") as fh:
                 fh.write("time,moving_speed,max_speed,kinetic,retrogression,runout,"
-                         "max_displacement\n")
+                         "max_displacement,stress_oscillation,tension_share\n")
 
     def before_step(self, sim, time):
         was_done = self.excavation.done
@@ -106,15 +118,29 @@ class Landslide(Scene):
     # -------------------------------------------------------------- measures
     def after_step(self, sim, time):
         super().after_step(sim, time)
-        with sim.particles.access("x", "x_ref", "v", "mass") as (x, xr, v, m):
+        g = sim.grid
+        cs, ce = g.owned_cells()
+        ncell = int(np.prod(ce - cs))
+        if self._cells.shape[0] != ncell:
+            self._cells = np.zeros((ncell, 2))
+        with sim.particles.access("x", "x_ref", "v", "mass", "stress") as (x, xr, v, m, sig):
             loc = _measures(x, xr, v, m, self.moved, self.crest, self.toe, self.facing)
-        mx, sm = np.empty(4), np.empty(3)
+            osc = _stress_oscillation(x, xr, sig, m, self.moved, g.lo, 1.0 / g.h, cs, ce - cs,
+                                      self._cells)
+        mx, sm = np.empty(4), np.empty(6)
         sim.mpi.Allreduce(np.ascontiguousarray(loc[:4]), mx, op=MPI.MAX)  # elementwise
-        sim.mpi.Allreduce(np.ascontiguousarray(loc[4:]), sm, op=MPI.SUM)
+        sim.mpi.Allreduce(np.concatenate((loc[4:], osc)), sm, op=MPI.SUM)
         retro, runout, vmax, dmax = (float(a) for a in mx)
-        moved_mass, moved_momentum, kinetic = (float(a) for a in sm)
+        moved_mass, moved_momentum, kinetic, dev_sq, _, tension = (float(a) for a in sm)
         speed = moved_momentum / moved_mass if moved_mass > 0 else 0.0
+        oscillation = np.sqrt(dev_sq / moved_mass) if moved_mass > 0 else 0.0
+        share = tension / moved_mass if moved_mass > 0 else 0.0
         t = self.track
+        if moved_mass > 0:  # the oscillation's time means count the steps with a moving mass
+            t["osc_sq_sum"] += oscillation ** 2
+            t["osc_max"] = max(t["osc_max"], oscillation)
+            t["tension_sum"] += share
+            t["osc_steps"] += 1.0
         t["retrogression"] = max(t["retrogression"], retro)
         t["runout"] = max(t["runout"], runout)
         t["max_disp"], t["moved_mass"] = max(t["max_disp"], dmax), moved_mass
@@ -127,7 +153,7 @@ class Landslide(Scene):
             with open(self.history, "a") as fh:
                 fh.write(",".join(repr(float(a)) for a in (
                     time, speed, vmax, kinetic * sim.geometry.total_factor, t["retrogression"],
-                    t["runout"], t["max_disp"])) + "\n")
+                    t["runout"], t["max_disp"], oscillation, share)) + "\n")
 
     def summary(self, sim):
         out = super().summary(sim)
@@ -138,7 +164,10 @@ class Landslide(Scene):
             "time_at_rest_s": t["rest_time"] if t["rest_time"] >= 0 else None,
             "max_displacement_m": t["max_disp"], "moved_mass": t["moved_mass"],
             "reference_time_s": t["ref_time"], "crest": self.crest, "toe": self.toe,
-            "moved_threshold_m": self.moved, "rest_speed": self.rest_speed}
+            "moved_threshold_m": self.moved, "rest_speed": self.rest_speed,
+            "stress_oscillation_pa": np.sqrt(t["osc_sq_sum"] / max(t["osc_steps"], 1.0)),
+            "stress_oscillation_max_pa": t["osc_max"],
+            "tension_share": t["tension_sum"] / max(t["osc_steps"], 1.0)}
         return out
 
     def state(self):
@@ -170,4 +199,38 @@ def _measures(x, xr, v, m, moved, crest, toe, s):
             out[1] = max(out[1], s * (x[p, 0] - toe))
             out[4] += m[p, 0]
             out[5] += m[p, 0] * sp
+    return out
+
+
+@nb.njit(cache=True)
+def _stress_oscillation(x, xr, stress, m, moved, lo, inv_h, cstart, cshape, cells):
+    """This rank's [sum m (s_yy - s_c)^2, 0, moved mass in vertical tension] over the moved
+    particles, s_c the mass-weighted mean sigma_yy of the moved particles of the same
+    owned cell (the migration keeps every particle in its rank's cells; the index is
+    clamped on the upper faces)."""
+    cells[:] = 0.0
+    n = x.shape[0]
+    out = np.zeros(3)
+    cell = np.empty(n, dtype=np.int64)
+    for p in range(n):
+        dx, dy = x[p, 0] - xr[p, 0], x[p, 1] - xr[p, 1]
+        if dx * dx + dy * dy <= moved * moved:
+            cell[p] = -1
+            continue
+        k = 0
+        stride = 1
+        for d in range(2):
+            c = int(np.floor((x[p, d] - lo[d]) * inv_h)) - cstart[d]
+            k += min(max(c, 0), cshape[d] - 1) * stride
+            stride *= cshape[d]
+        cell[p] = k
+        cells[k, 0] += m[p, 0]
+        cells[k, 1] += m[p, 0] * stress[p, 3]
+        if stress[p, 3] > 0.0:
+            out[2] += m[p, 0]
+    for p in range(n):
+        k = cell[p]
+        if k >= 0:
+            dev = stress[p, 3] - cells[k, 1] / cells[k, 0]
+            out[0] += m[p, 0] * dev * dev
     return out
