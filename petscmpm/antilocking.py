@@ -24,6 +24,7 @@ import math
 
 import numba as nb
 import numpy as np
+from petsc4py import PETSc
 
 
 @nb.njit(cache=True)
@@ -84,6 +85,29 @@ def cell_mean_volumetric(cell, mass, L, work):
 
 
 @nb.njit(cache=True)
+def trace_rows(L, dim, out):
+    """out_p = tr(L_p) (with the hoop entry)."""
+    for p in range(L.shape[0]):
+        out[p] = _trace(L, p, dim)
+
+
+@nb.njit(cache=True)
+def p2g_mass_weighted(idx, w, mass, s, out):
+    """out_i += sum_p w_ip m_p s_p: the numerator of the nodal projection of s."""
+    n, nn = w.shape
+    for p in range(n):
+        for k in range(nn):
+            out[idx[p, k]] += w[p, k] * mass[p, 0] * s[p]
+
+
+@nb.njit(cache=True)
+def nodal_quotient(num, g, mtol):
+    """num_i <- num_i / m_i (m_i = g[i, 0]), zero on nodes without mass."""
+    for i in range(num.shape[0]):
+        num[i] = num[i] / g[i, 0] if g[i, 0] > mtol else 0.0
+
+
+@nb.njit(cache=True)
 def set_volumetric(L, tr_new, dim):
     """L_p <- L_p + (tr_new_p - tr(L_p))/d I (d with the hoop direction, as above)."""
     nd = dim + (1 if L.shape[1] > dim * dim else 0)
@@ -101,8 +125,8 @@ class AntiLocking:
         self.cstart, self.cshape = cs, ce - cs
         self.work = np.zeros((int(np.prod(self.cshape)), 2))
         self.cell = np.zeros(0, dtype=np.int64)
-        self._vel = np.zeros((0, grid.dim))
-        self._tr = np.zeros((0, 1))
+        self._tr = np.zeros((0, 2))  # per particle: tr(L_p), its nodal projection
+        self._loc = self._glob = None  # nodal sums (one row per node and field)
 
     def locate(self, sim, x):
         """Record each particle's cell at the positions the step's shape functions use
@@ -130,19 +154,28 @@ class AntiLocking:
                 cell_mean_volumetric(self.cell[:L.shape[0]], m, L, self.work)
             return
         n, dim = L.shape[0], g.dim
-        if self._vel.shape[0] < n:
-            self._vel = np.zeros((int(n * 1.25) + 16, dim))
-            self._tr = np.zeros((int(n * 1.25) + 16, 1))
-        vel, tr = self._vel[:n], self._tr[:n]
-        vel[:] = 0.0
-        vel[:, 0] = L[:, 0:dim * dim:dim + 1].sum(axis=1)  # tr(L_p) in the first component
-        if L.shape[1] > dim * dim:  # the hoop rate of an axisymmetric run
-            vel[:, 0] += L[:, dim * dim]
-        grid_g = sim.assembly.assemble(parts, cache, mode=transfer.MASS_MOMENTUM,
-                                       velocity=vel)
-        nodal = sim.stepper._ghost_velocity(grid_g, sim, masked=False)
-        transfer.interpolate(cache.idx, cache.w, np.ascontiguousarray(nodal[:, :1]), 0, tr)
-        set_volumetric(L, tr, dim)
+        if self._tr.shape[0] < n:
+            self._tr = np.zeros((int(n * 1.25) + 16, 2))
+        tr, tr_new = self._tr[:n, 0], self._tr[:n, 1:]
+        trace_rows(L, dim, tr)
+        # tr_i = sum_p w_ip m_p tr(L_p) / m_i with m_i of the step's P2G (the same particles
+        # and weights: the assembly's owned array still holds it), ghosted, then
+        # interpolated back (seed eq. 59)
+        B = sim.field_layout.count
+        dm = g.dm_with_dof(B)
+        if self._loc is None:
+            self._loc, self._glob = dm.createLocalVec(), dm.createGlobalVec()
+        self._loc.zeroEntries()
+        with parts.access("mass") as m:
+            p2g_mass_weighted(cache.idx, cache.w, m, tr, self._loc.getArray())
+        self._glob.zeroEntries()
+        dm.localToGlobal(self._loc, self._glob, addv=PETSc.InsertMode.ADD_VALUES)
+        mass = sim.assembly.glob.getArray(readonly=True).reshape(-1, sim.assembly.dof)
+        nodal_quotient(self._glob.getArray(), mass, sim.mass_tol)
+        dm.globalToLocal(self._glob, self._loc)
+        transfer.interpolate(cache.idx, cache.w,
+                             self._loc.getArray(readonly=True).reshape(-1, 1), 0, tr_new)
+        set_volumetric(L, tr_new, dim)
 
 
 # ------------------------------------------------------------------ implicit (B-bar)
