@@ -104,7 +104,7 @@ class Landslide(Scene):
         if not sim.restarted or sim.new_stage:
             self._set_reference(sim, sim.time)
         sim.check_paths({"landslide_history": self.history})
-        if self.history and sim.mpi.rank == 0 and not sim.continuing:
+        if self.history and sim.starts_csv(self.history):
             with open(self.history, "w") as fh:
                 fh.write("time,moving_speed,max_speed,kinetic,retrogression,runout,"
                          "max_displacement,stress_oscillation,tension_share\n")

@@ -220,7 +220,7 @@ class RigidBody:
         if not self.history_file:
             return
         sim.check_paths({self.history_option: self.history_file})
-        if sim.mpi.rank == 0 and not sim.continuing:
+        if sim.starts_csv(self.history_file):
             with open(self.history_file, "w") as fh:
                 fh.write("time,x,y,vx,vy,ax,ay,fx,fy\n")
                 fh.write(self._row(0.0))

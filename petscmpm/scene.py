@@ -133,7 +133,7 @@ class Scene(Case):
         regions.apply(sim, self.region_bcs, sim.time)
         self.water.start(sim)  # pore pressure into the total stress (undrained stage)
         self.excavation.maybe_apply(sim, sim.time)
-        if self.reaction_file and sim.mpi.rank == 0 and not sim.continuing:
+        if self.reaction_file and sim.starts_csv(self.reaction_file):
             with open(self.reaction_file, "w") as fh:
                 fh.write(",".join(["step", "time"] + [
                     f"{bc.name}_{q}_{c}" for bc in self.region_bcs for q in ("u", "R")

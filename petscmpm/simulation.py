@@ -493,6 +493,12 @@ class Simulation:
                             f"allowed; it leaves no grid node active (heaviest node "
                             f"{heaviest:.3g} kg, tolerance {self.mass_tol:.3g} kg)")
 
+    def starts_csv(self, path):
+        """Whether rank 0 writes ``path``'s header: a fresh run does, and so does a continued
+        one (restart, later stage) whose file is missing or empty; otherwise it appends."""
+        return self.mpi.rank == 0 and (not self.continuing or not os.path.exists(path)
+                                       or os.path.getsize(path) == 0)
+
     def check_paths(self, paths):
         """Every output file can be written: its folder exists (made if missing) and takes a
         file of that name.  Checked on rank 0, which writes them, and told to every rank

@@ -7,6 +7,8 @@ from its state as ``python -m petscmpm -mpm_stages ...`` does.
 
 from __future__ import annotations
 
+import csv
+
 import numpy as np
 import pytest
 from mpmtest import COMM, all_true, collect, options, read_opts_file
@@ -61,10 +63,10 @@ def test_drained_gravity_loading_ends_in_equilibrium_under_the_overburden(stage1
     # would differ by gamma' h/4, 1-5 %); measured 0.97 % (plateau) and 0.03 % (river flat).
     sim, _ = stage1
     e = sim.energies()
-    f = sim.gather_fields(["x", "X0", "stress", "plastic_shear_strain", "body"])
+    f = sim.gather_fields(["X0", "stress", "plastic_shear_strain", "body"])
     ok, detail = e["kinetic"] <= 1e-6 * e["strain"], {"energies": e}
     if COMM.rank == 0:
-        x, x0, syy = f["x"], f["X0"], f["stress"][:, 3]
+        x0, syy = f["X0"], f["stress"][:, 3]
         crust = [b.name for b in sim.case.bodies].index("crust")
         yielded = int(np.sum(f["plastic_shear_strain"][f["body"][:, 0] == crust] > 0))
         h = sim.h
@@ -93,3 +95,87 @@ def test_without_the_erosion_the_undrained_slope_stays_put(stage1):
     sim = _stage2(state, {"scene_excavation": None, "mpm_final_time": 6.0})
     d = _landslide(sim)["max_displacement_m"]
     assert all_true(d < 0.01 and sim.time == pytest.approx(6.0)), d
+
+
+def _history_at(path, t):
+    """The landslide history row (dict of floats) nearest to time ``t`` (rank 0's file;
+    an error there is told to every rank, which then fail together)."""
+    row = None
+    if COMM.rank == 0:
+        try:
+            with open(path) as fh:
+                rows = list(csv.DictReader(fh))
+            row = {k: float(v) for k, v in
+                   min(rows, key=lambda r: abs(float(r["time"]) - t)).items()}
+        except (OSError, KeyError, ValueError) as e:
+            row = f"history {path}: {e!r}"
+    row = COMM.bcast(row)
+    assert all_true(isinstance(row, dict)), row
+    return row
+
+
+@pytest.fixture(scope="module")
+def reference(stage1, tmp_path_factory):
+    """The reference clay (S_t = 25, beta = 0.17) to t = 22 s (21 s after the erosion),
+    with its history."""
+    path = str(tmp_path_factory.mktemp("sm") / "ref.csv") if COMM.rank == 0 else None
+    path = COMM.bcast(path)
+    sim = _stage2(stage1[1], {"mpm_final_time": 22.0, "landslide_history": path})
+    return _landslide(sim), path
+
+
+def test_the_erosion_triggers_a_retrogressive_failure_of_the_sensitive_clay(reference):
+    # Claim (issue 16): with the reference clay the toe erosion triggers a failure that
+    # retrogresses at least 3 slope heights (50.1 m) inland of the crest.  Measured (1
+    # rank): onset about 6 s after the cut, then about 3 m/s: 53.5 m at 21 s after the cut,
+    # 99.5 m (the whole plateau of the reduced scene) by 40 s; the moving mass at 3.8-4.5
+    # m/s (the seed: about 4 m/s).
+    ls, _ = reference
+    assert all_true(ls["retrogression_m"] >= 3 * H_SLOPE
+                    and 3.0 < ls["peak_velocity"] < 8.0), ls
+
+
+def test_a_stiff_clay_does_not_fail_retrogressively(stage1):
+    # Claim (issue 16): the same erosion in a clay that does not soften (S_t = 1) gives no
+    # retrogressive failure: the retrogression stays below half a slope height (8.35 m)
+    # over the same 21 s.  Measured (1 rank): see docs/sainte_monique.md.
+    _, state = stage1
+    sim = _stage2(state, {"mpm_final_time": 22.0, "body_clay_tresca_sensitivity": 1,
+                          "body_clay_tresca_xi95": None,
+                          "body_clay_tresca_band_thickness": None})
+    ls = _landslide(sim)
+    assert all_true(ls["retrogression_m"] < 0.5 * H_SLOPE), ls
+
+
+def test_the_strain_rate_effect_shortens_the_runout(stage1, reference):
+    # Claim (issue 16): beta = 0.17 gives less run-out than beta = 0.  On the reduced scene
+    # the debris of both reaches the far wall (102.5 m beyond the toe) about 19 s after the
+    # erosion, so the run-outs are compared 11 s after it: measured (1 rank) 25.4 m with
+    # beta = 0.17 against 44.8 m without the rate effect.
+    _, state = stage1
+    sim = _stage2(state, {"mpm_final_time": 12.0, "body_clay_tresca_beta": 0,
+                          "body_clay_tresca_rate_ref": None})
+    slow = _history_at(reference[1], 12.0)
+    fast = _landslide(sim)["runout_m"]
+    assert all_true(slow["runout"] < 0.8 * fast), (slow, fast)
+
+
+def test_one_and_two_ranks_agree_on_the_retrogression(stage1, reference):
+    # Claim (issue 16): the run on 1 rank gives the retrogression of the run on 2 ranks to
+    # the grid spacing.  The kernels are rank-independent to round-off, but the softening
+    # failure amplifies round-off differences (the ghost sums add in another order), so
+    # the particle fields only agree; compared 9 s after the erosion (onset plus 3 s).
+    ls1 = None
+    collect()  # every rank, before rank 0 runs alone
+    if COMM.rank == 0:
+        try:
+            s1 = _stage1(comm=PETSc.COMM_SELF)
+            ls1 = _landslide(_stage2(checkpoint.collect(s1), {"mpm_final_time": 10.0},
+                                     comm=PETSc.COMM_SELF))
+        except Exception as e:  # noqa: BLE001 - told to rank 1, which would wait forever
+            ls1 = f"the 1-rank run failed: {e!r}"
+    ls1 = COMM.bcast(ls1)
+    assert all_true(isinstance(ls1, dict)), ls1
+    two = _history_at(reference[1], 10.0)
+    assert all_true(abs(ls1["retrogression_m"] - two["retrogression"]) <= 2.0
+                    and ls1["retrogression_m"] > 5.0), (ls1, two)

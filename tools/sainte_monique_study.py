@@ -40,7 +40,9 @@ SNAPSHOTS = ["-mpm_output_fields", "v,stress,plastic_shear_strain,X0",
 def variant(name):
     """(stage-2 options to set {name: value or None to drop}, base command-line options,
     final time) of a named variant."""
-    v = {"ref": ({}, []), "st1": ({"body_clay_tresca_sensitivity": "1"}, []),
+    v = {"ref": ({}, []),
+         "st1": ({"body_clay_tresca_sensitivity": "1", "body_clay_tresca_xi95": None,
+                  "body_clay_tresca_band_thickness": None}, []),
          "beta0": ({"body_clay_tresca_beta": "0", "body_clay_tresca_rate_ref": None}, []),
          "beta0.06": ({"body_clay_tresca_beta": "0.06"}, []),
          "noexc": ({"scene_excavation": None, "mpm_final_time": "6"}, []),
@@ -82,9 +84,17 @@ def stage_file(name, settings):
     return path
 
 
+def done(stem):
+    """Whether the run of ``stem`` finished every stage (each stage writes the summary)."""
+    if not os.path.exists(stem + ".json"):
+        return False
+    with open(stem + ".json") as fh:
+        return "stages" in json.load(fh)
+
+
 def run(name, a):
     stem = os.path.join(OUT, name)
-    if os.path.exists(stem + ".json") and not a.force:
+    if done(stem) and not a.force:
         return
     settings, base = variant(name)
     stage = stage_file(name, settings)
@@ -106,7 +116,7 @@ def load():
     rows = {}
     for name in VARIANTS:
         stem = os.path.join(OUT, name)
-        if not os.path.exists(stem + ".json"):
+        if not done(stem):
             continue
         with open(stem + ".json") as fh:
             s = json.load(fh)
