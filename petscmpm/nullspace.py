@@ -50,6 +50,11 @@ OPTIONS = (
            choices=("cell", "shape")),
     Option("mpm_filter_interval", "int", 1, "null-space filter: apply it every K steps "
            "(the first step always)", minimum=1),
+    Option("mpm_filter_field", "choice", "state", "null-space filter: what it projects -- "
+           "'state': the material's gradient-like state (strain, F), the stress recomputed "
+           "from it; 'stress': the particle stress itself (seed eq. 109-111 on sigma V: the "
+           "part that exerts no nodal force), for models whose stress is history, not a "
+           "function of F (Tresca, Mohr-Coulomb), F untouched", choices=("state", "stress")),
     Option("mpm_filter_tol", "real", 1e-12, "null-space filter: relative pivot below which a "
            "column of the local QR counts as dependent (numerical rank)", minimum=0.0,
            maximum=1e-2, strict_min=True),
@@ -319,6 +324,67 @@ def filter_cells(order, starts, idx, gw, vol0, F, T, project_f, symmetric, dim, 
     return with_null, -1
 
 
+@nb.njit(cache=True)
+def filter_cells_stress(order, starts, idx, gw, vol0, F, S, tol, hats):
+    """Project, cell by cell, the symmetric 2D stresses S (n, 4) onto the stresses that
+    the cell's nodal forces can see: in Mandel form y = V^1/2 (s_xx, s_yy, sqrt2 s_xy),
+    onto range(V^1/2 B) with B the strain-displacement rows (dw/dx, 0), (0, dw/dy),
+    (dw/dy, dw/dx)/sqrt2 of every node (f_i = B^T V y: the removed part exerts no force,
+    eq. 106-111 with the symmetry kept).  Returns (cells that had a null space, first
+    particle with det F <= 0 or -1)."""
+    nn = idx.shape[1]
+    ncell = starts.shape[0] - 1
+    gmax = 0
+    for c in range(ncell):
+        gmax = max(gmax, starts[c + 1] - starts[c])
+    G = np.empty((gmax * 2, gmax * nn))
+    A = np.empty((gmax * 3, 2 * gmax * nn))
+    Q = np.empty((gmax * 3, 2 * gmax * nn))
+    tau = np.empty(2 * gmax * nn)
+    z = np.empty(2 * gmax * nn)
+    nodes = np.empty(gmax * nn, dtype=np.int64)
+    y = np.empty(gmax * 3)
+    sq = np.empty(gmax)
+    r2 = math.sqrt(2.0)
+    with_null = 0
+    for c in range(ncell):
+        s0 = starts[c]
+        npc = starts[c + 1] - s0
+        if npc == 0:
+            continue
+        for q in range(npc):
+            p = order[s0 + q]
+            J = F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2]
+            if J <= 0.0:
+                return with_null, p
+            sq[q] = math.sqrt(J * vol0[p, 0])
+        k = _local_mapping(order, s0, npc, idx, gw, sq, 2, hats, G, nodes)
+        m = 3 * npc
+        for q in range(npc):
+            for j in range(k):
+                gx, gy = G[2 * q, j], G[2 * q + 1, j]
+                A[3 * q, 2 * j], A[3 * q, 2 * j + 1] = gx, 0.0
+                A[3 * q + 1, 2 * j], A[3 * q + 1, 2 * j + 1] = 0.0, gy
+                A[3 * q + 2, 2 * j], A[3 * q + 2, 2 * j + 1] = gy / r2, gx / r2
+        rank = householder_qr(A, m, 2 * k, tau, tol)
+        if rank == m:
+            continue
+        with_null += 1
+        range_basis(A, m, tau, rank, Q)
+        for q in range(npc):
+            p = order[s0 + q]
+            y[3 * q] = sq[q] * S[p, 0]
+            y[3 * q + 1] = sq[q] * S[p, 3]
+            y[3 * q + 2] = sq[q] * r2 * 0.5 * (S[p, 1] + S[p, 2])
+        project_range(Q, m, rank, y, z)
+        for q in range(npc):
+            p = order[s0 + q]
+            S[p, 0] = y[3 * q] / sq[q]
+            S[p, 3] = y[3 * q + 1] / sq[q]
+            S[p, 1] = S[p, 2] = y[3 * q + 2] / (r2 * sq[q])
+    return with_null, -1
+
+
 class NullSpaceFilter:
     """``-mpm_filter nullspace``: the per-cell projection of the material state."""
 
@@ -329,6 +395,7 @@ class NullSpaceFilter:
         self.tol = reader.get("mpm_filter_tol")
         self.mapping = reader.get("mpm_filter_mapping")
         self.interval = reader.get("mpm_filter_interval")
+        self.field = reader.get("mpm_filter_field")
         # the cell mapping has a closed-form column space (nullspace_hats); the QR path
         # with the hats' gradients stays as its reference (tests switch it off)
         self.closed_form = self.mapping == "cell"
@@ -339,7 +406,7 @@ class NullSpaceFilter:
 
     def describe(self):
         return {"filter": self.name, "mapping": self.mapping, "interval": self.interval,
-                "tol": self.tol}
+                "field": self.field, "tol": self.tol}
 
     def _groups(self, sim, x):
         g = sim.grid
@@ -387,6 +454,20 @@ class NullSpaceFilter:
             return filter_cells(order, starts, cache.idx, cache.gw, vol0, F, T, project_f,
                                 symmetric, sim.dim, self.tol, hats)
 
+    def _filter_stress(self, sim, cache):
+        """The symmetric stress projection (``filter_cells_stress``; in 1D the stress is a
+        gradient-form row, projected as such)."""
+        if sim.dim == 1:
+            with sim.particles.access("stress") as S:
+                return self._run(sim, cache, S, False, False)
+        with sim.particles.access("x", "vol0", "F", "stress") as (x, vol0, F, S):
+            order, starts = self._groups(sim, x)
+            hats = self.mapping == "cell"
+            if hats:
+                cache = self._hat_shape(sim, x, cache)
+            return filter_cells_stress(order, starts, cache.idx, cache.gw, vol0, F, S,
+                                       self.tol, hats)
+
     def project(self, sim, cache, T):
         """Project the rows of the gradient-form tensors in T (n, k dim^2) in place (the
         state is not touched); returns the number of local cells with a null space."""
@@ -398,6 +479,10 @@ class NullSpaceFilter:
         if sim.step_count % self.interval:
             return
         parts, mat = sim.particles, sim.material
+        if self.field == "stress":  # the in-plane stresses, symmetric, nothing else
+            self.cells_with_null, bad = self._filter_stress(sim, cache)
+            self._check_det(parts, bad, sim)
+            return
         others = [f for f in mat.filtered_state if f != "F"]
         if len(others) > 1:
             raise NotImplementedError("null-space filter: one small-strain field at most")
@@ -408,9 +493,14 @@ class NullSpaceFilter:
             nulls, bad = self._run(sim, cache, self._none[:parts.local_size],
                                    "F" in mat.filtered_state, False)
         self.cells_with_null = nulls
+        self._check_det(parts, bad, sim)
+        mat.update(parts, None, 0.0)
+
+    @staticmethod
+    def _check_det(parts, bad, sim):
+        """Collective: stop with the particle whose det F <= 0 (local index ``bad``)."""
         bad_id = parts.flagged_id(bad)
         if bad_id >= 0:
             raise BlowUpError(f"blow-up: particle id {bad_id} has det F <= 0 before or after "
                               f"the null-space filter at step {sim.step_count}, "
                               f"t = {sim.time:.6g} s")
-        mat.update(parts, None, 0.0)

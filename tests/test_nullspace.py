@@ -193,3 +193,42 @@ def _max():
     from mpi4py import MPI
 
     return MPI.MAX
+
+
+@pytest.mark.parametrize("shape", ["linear", "ugimp"])
+def test_the_stress_filter_keeps_the_nodal_forces_and_leaves_f_alone(shape):
+    # Claim (-mpm_filter_field stress, for history-stress models such as Tresca): the
+    # filter projects the symmetric particle stresses onto range(V^1/2 B) per cell (B the
+    # strain-displacement rows); for linear hats (cell mapping = the run's mapping) the
+    # internal nodal force is unchanged to round-off (1e-12 relative), the stress stays
+    # symmetric, F is untouched, a random stress field changes (it had a null-space part)
+    # and a second pass changes nothing (a projection).  uGIMP: the cell mapping is not
+    # the shape's, so the force is not asserted there.
+    sim, rng = _jittered(2, shape, "cell")
+    sim.filter.field = "stress"
+    n = sim.particles.local_size
+    with sim.particles.access("stress", "F") as (s, F):
+        a = rng.normal(size=(n, 3))
+        s[:] = np.stack([a[:, 0], a[:, 2], a[:, 2], a[:, 1]], axis=1)
+        s0, F0 = s.copy(), F.copy()
+
+    def fint():
+        g = sim.assembly.assemble(sim.particles, sim.cache, mode=transfer.FORCES)
+        return g[:, sim.assembly.o_fint:sim.assembly.o_fint + 2].copy()
+
+    f0 = fint()
+    sim.filter.apply(sim, sim.cache)
+    f1 = fint()
+    with sim.particles.access("stress", "F") as (s, F):
+        s1 = s.copy()
+        moved = np.abs(s - s0).max() / np.abs(s0).max()
+        sym = np.abs(s[:, 1] - s[:, 2]).max()
+        same_f = np.array_equal(F, F0)
+    sim.filter.apply(sim, sim.cache)
+    with sim.particles.access("stress") as s:
+        idem = np.abs(s - s1).max() / np.abs(s1).max()
+    df = COMM.allreduce(np.abs(f1 - f0).max(), op=_max()) / \
+        COMM.allreduce(np.abs(f0).max(), op=_max())
+    ok = moved > 0.1 and sym == 0.0 and same_f and idem < 1e-12 and \
+        (df < 1e-12 or shape != "linear")
+    assert all_true(ok), (df, moved, sym, same_f, idem)

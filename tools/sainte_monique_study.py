@@ -48,6 +48,7 @@ def variant(name):
          "noexc": ({"scene_excavation": None, "mpm_final_time": "6"}, []),
          "noreg": ({"body_clay_tresca_band_thickness": None}, []),
          "filter": ({"mpm_filter": "nullspace"}, []),
+         "filter_stress": ({"mpm_filter": "nullspace", "mpm_filter_field": "stress"}, []),
          "rho1": ({"mpm_genalpha_rho_b": "1"}, []),
          "cfl0.2": ({"mpm_cfl": "0.2"}, []),
          "h1": ({}, ["-mpm_h", "1"]),
@@ -62,7 +63,8 @@ def variant(name):
 
 
 VARIANTS = ("ref", "noexc", "st1", "beta0", "beta0.06", "barrier_beta0", "barrier_beta0.06",
-            "barrier_beta0.17", "noreg", "filter", "rho1", "cfl0.2", "h1", "h1_noreg")
+            "barrier_beta0.17", "noreg", "filter", "filter_stress", "rho1", "cfl0.2", "h1",
+            "h1_noreg")
 
 
 def stage_file(name, settings):
@@ -99,7 +101,7 @@ def run(name, a):
     settings, base = variant(name)
     stage = stage_file(name, settings)
     drained = os.path.join(ROOT, "options", "sainte_monique_drained.opts")
-    extra = SNAPSHOTS + ["-mpm_output", stem] if name in ("ref", "filter") else []
+    extra = SNAPSHOTS + ["-mpm_output", stem] if name in ("ref", "filter_stress") else []
     cmd = ["mpiexec", "-n", str(a.ranks), sys.executable, "-m", "petscmpm", "-options_file",
            os.path.join(ROOT, "options", "sainte_monique_small.opts"), *base, *extra,
            "-mpm_stages", f"{drained},{stage}", "-landslide_history", stem + ".csv",
@@ -116,14 +118,19 @@ def load():
     rows = {}
     for name in VARIANTS:
         stem = os.path.join(OUT, name)
-        if not done(stem):
+        if not os.path.exists(stem + ".json"):
             continue
         with open(stem + ".json") as fh:
             s = json.load(fh)
+        if "stages" not in s and s.get("status") != "failed":
+            continue  # stage 1's summary of a run still going
         with open(stem + ".csv") as fh:
             hist = list(csv.DictReader(fh))
         rows[name] = (s, hist)
     return rows
+
+
+AT = (10.0, 20.0)  # s after the erosion: before the debris meets the far wall
 
 
 def table(rows):
@@ -132,13 +139,22 @@ def table(rows):
     os.makedirs(os.path.join(ROOT, "docs", "study"), exist_ok=True)
     path = os.path.join(ROOT, "docs", "study", "sainte_monique.csv")
     with open(path, "w") as fh:
-        fh.write("variant,final_time_s,steps,particles,wall_s," + ",".join(keys) + "\n")
-        for name, (s, _) in rows.items():
+        fh.write("variant,status,final_time_s,steps,particles,wall_s," + ",".join(keys)
+                 + "," + ",".join(f"{q}_{t:g}s_m" for t in AT for q in ("retrogression",
+                                                                         "runout")) + "\n")
+        for name, (s, hist) in rows.items():
             ls = s["landslide"]
-            fh.write(",".join([name, f"{s['final_time']:g}", str(s["steps"]),
+            at = []
+            for t in AT:  # the history row at t after the erosion, if the run got there
+                t_abs = ls["reference_time_s"] + t
+                row = min(hist, key=lambda r: abs(float(r["time"]) - t_abs))
+                ok = abs(float(row["time"]) - t_abs) < 0.01
+                at += [f"{float(row[q]):.4g}" if ok else "" for q in ("retrogression",
+                                                                      "runout")]
+            fh.write(",".join([name, s["status"], f"{s['final_time']:.4g}", str(s["steps"]),
                                str(s["particles"]), f"{s['wall_time_s']:.0f}"]
-                              + [f"{ls[k]:.4g}" if ls[k] is not None else "" for k in keys])
-                     + "\n")
+                              + [f"{ls[k]:.4g}" if ls[k] is not None else "" for k in keys]
+                              + at) + "\n")
     print(f"wrote {path}")
 
 
@@ -150,10 +166,12 @@ def draw(rows):
 
     img = os.path.join(ROOT, "docs", "img")
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
-    for name in ("ref", "st1", "beta0", "barrier_beta0.17", "filter", "h1"):
+    for name in ("ref", "st1", "beta0", "barrier_beta0.17", "noreg", "cfl0.2", "h1",
+                 "h1_noreg"):
         if name in rows:
             s, hist = rows[name]
             t0 = s["landslide"]["reference_time_s"]
+            hist = [r for r in hist if float(r["time"]) >= t0]  # stage 2 only
             t = [float(r["time"]) - t0 for r in hist]
             ax[0].plot(t, [float(r["moving_speed"]) for r in hist], label=name, lw=1)
             ax[1].plot(t, [float(r["retrogression"]) for r in hist], label=name, lw=1)
