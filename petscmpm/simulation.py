@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import time as wallclock
 
 import numpy as np
@@ -583,6 +584,9 @@ class Simulation:
             "particle_steps_per_s": self.particles.global_size * loop_steps / loop_time,
             "phase_time_s": {k: self.mpi.allreduce(v, op=_max()) for k, v in
                              self.timers.seconds.items()},
+            # the process's peak resident memory, largest over the ranks (getrusage: KiB)
+            "peak_rss_mib_per_rank": self.mpi.allreduce(
+                resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, op=_max()),
             "energy": self.energies(),
             "momentum": self.momenta(),
         }
