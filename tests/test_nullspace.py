@@ -195,16 +195,18 @@ def _max():
     return MPI.MAX
 
 
-@pytest.mark.parametrize("shape", ["linear", "ugimp"])
-def test_the_stress_filter_keeps_the_nodal_forces_and_leaves_f_alone(shape):
+@pytest.mark.parametrize("shape,mapping", [("linear", "cell"), ("ugimp", "cell"),
+                                           ("ugimp", "shape")])
+def test_the_stress_filter_keeps_the_nodal_forces_and_leaves_f_alone(shape, mapping):
     # Claim (-mpm_filter_field stress, for history-stress models such as Tresca): the
     # filter projects the symmetric particle stresses onto range(V^1/2 B) per cell (B the
     # strain-displacement rows); for linear hats (cell mapping = the run's mapping) the
-    # internal nodal force is unchanged to round-off (1e-12 relative), the stress stays
-    # symmetric, F is untouched, a random stress field changes (it had a null-space part)
-    # and a second pass changes nothing (a projection).  uGIMP: the cell mapping is not
-    # the shape's, so the force is not asserted there.
-    sim, rng = _jittered(2, shape, "cell")
+    # internal nodal force is unchanged to round-off (1e-12 relative), and so it is with
+    # the shape's own mapping (uGIMP, 3 x 3 points per cell); the stress stays symmetric,
+    # F is untouched, a random stress field changes (it had a null-space part) and a
+    # second pass changes nothing (a projection).  uGIMP with the cell mapping (hats, not
+    # the shape's gradients) is not force-neutral, so its force is not asserted.
+    sim, rng = _jittered(2, shape, mapping)
     sim.filter.field = "stress"
     n = sim.particles.local_size
     with sim.particles.access("stress", "F") as (s, F):
@@ -230,5 +232,5 @@ def test_the_stress_filter_keeps_the_nodal_forces_and_leaves_f_alone(shape):
     df = COMM.allreduce(np.abs(f1 - f0).max(), op=_max()) / \
         COMM.allreduce(np.abs(f0).max(), op=_max())
     ok = moved > 0.1 and sym == 0.0 and same_f and idem < 1e-12 and \
-        (df < 1e-12 or shape != "linear")
+        (df < 1e-12 or (shape, mapping) == ("ugimp", "cell"))
     assert all_true(ok), (df, moved, sym, same_f, idem)

@@ -49,6 +49,8 @@ def variant(name):
          "noreg": ({"body_clay_tresca_band_thickness": None}, []),
          "filter": ({"mpm_filter": "nullspace"}, []),
          "filter_stress": ({"mpm_filter": "nullspace", "mpm_filter_field": "stress"}, []),
+         "filter_stress_shape": ({"mpm_filter": "nullspace", "mpm_filter_field": "stress",
+                                  "mpm_filter_mapping": "shape"}, []),
          "rho1": ({"mpm_genalpha_rho_b": "1"}, []),
          "cfl0.2": ({"mpm_cfl": "0.2"}, []),
          "h1": ({}, ["-mpm_h", "1"]),
@@ -63,7 +65,8 @@ def variant(name):
 
 
 VARIANTS = ("ref", "noexc", "st1", "beta0", "beta0.06", "barrier_beta0", "barrier_beta0.06",
-            "barrier_beta0.17", "noreg", "filter", "filter_stress", "rho1", "cfl0.2", "h1",
+            "barrier_beta0.17", "noreg", "filter", "filter_stress",
+            "filter_stress_shape", "rho1", "cfl0.2", "h1",
             "h1_noreg")
 
 
