@@ -174,11 +174,12 @@ def draw(rows):
         if name in rows:
             s, hist = rows[name]
             t0 = s["landslide"]["reference_time_s"]
-            hist = [r for r in hist if float(r["time"]) >= t0]  # stage 2 only
+            hist = [r for r in hist if float(r["time"]) > t0]  # stage 2 only
             t = [float(r["time"]) - t0 for r in hist]
             ax[0].plot(t, [float(r["moving_speed"]) for r in hist], label=name, lw=1)
             ax[1].plot(t, [float(r["retrogression"]) for r in hist], label=name, lw=1)
     ax[0].set_ylabel("moving-mass speed [m/s]")
+    ax[0].set_ylim(0, 12)  # h = 1 m ends in a run-away particle
     ax[1].set_ylabel("retrogression [m]")
     for a in ax:
         a.set_xlabel("time after the erosion [s]")
