@@ -53,9 +53,22 @@ OPTIONS = (
 )
 
 
+@nb.njit(cache=True, inline="always")
+def _no_gradient(gw, p, k, dim):
+    for A in range(dim):
+        if gw[p, k, A] != 0.0:
+            return False
+    return True
+
+
 @nb.njit(cache=True)
 def tangent_triplets(idx, gw, vol0, F, T, dim, rows, cols, vals):
-    """Triplets (ghosted-local dof indices) of Σ_p V_p^n (∇w_i)_A T_aAbB (∇w_j)_B."""
+    """Triplets (ghosted-local dof indices) of Σ_p V_p^n (∇w_i)_A T_aAbB (∇w_j)_B.
+
+    Stencil slots without a gradient (a shape that touches fewer nodes than its stencil
+    pads them, possibly with a far node index) add nothing and are skipped: their explicit
+    zeros would couple nodes outside the DMDA's preallocated stencil, and every such
+    entry costs PETSc a reallocation of the matrix (minutes at 1e5 particles)."""
     n, nn = idx.shape
     q = 0
     for p in range(n):
@@ -64,9 +77,13 @@ def tangent_triplets(idx, gw, vol0, F, T, dim, rows, cols, vals):
         else:
             vol = vol0[p, 0] * (F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2])
         for k in range(nn):
+            if _no_gradient(gw, p, k, dim):
+                continue
             for a in range(dim):
                 r = idx[p, k] * dim + a
                 for m in range(nn):
+                    if _no_gradient(gw, p, m, dim):
+                        continue
                     for b in range(dim):
                         s = 0.0
                         for A in range(dim):
