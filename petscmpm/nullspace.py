@@ -240,6 +240,20 @@ def _project_rows(Q, m, rank, y, z, src, p_of, npc, dim, col, sq):
                 src[p_of[q], col + a * dim + b] = y[q * dim + b] / sq[q]
 
 
+@nb.njit(cache=True, inline="always")
+def _cell_weights(order, s0, npc, F, vol0, dim, sq, p_of):
+    """p_of_q and sq_q = sqrt(J V^0) of the cell's particles (the V^1/2 weights); returns
+    the first particle with J <= 0, or -1."""
+    for q in range(npc):
+        p = order[s0 + q]
+        p_of[q] = p
+        J = F[p, 0] if dim == 1 else F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2]
+        if J <= 0.0:
+            return p
+        sq[q] = math.sqrt(J * vol0[p, 0])
+    return -1
+
+
 @nb.njit(cache=True)
 def filter_cells(order, starts, idx, gw, vol0, F, T, project_f, symmetric, dim, tol, hats):
     """Project, cell by cell, every row of the tensors in T (n, k dim^2) and, if
@@ -272,13 +286,9 @@ def filter_cells(order, starts, idx, gw, vol0, F, T, project_f, symmetric, dim, 
         if npc == 0:
             continue
         m = npc * dim
-        for q in range(npc):
-            p = order[s0 + q]
-            p_of[q] = p
-            J = F[p, 0] if dim == 1 else F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2]
-            if J <= 0.0:
-                return with_null, p
-            sq[q] = math.sqrt(J * vol0[p, 0])
+        bad = _cell_weights(order, s0, npc, F, vol0, dim, sq, p_of)
+        if bad >= 0:
+            return with_null, bad
         k = _local_mapping(order, s0, npc, idx, gw, sq, dim, hats, A, nodes)
         rank = householder_qr(A, m, k, tau, tol)
         if rank == m:  # no null space: the projection is the identity
@@ -345,6 +355,7 @@ def filter_cells_stress(order, starts, idx, gw, vol0, F, S, tol, hats):
     nodes = np.empty(gmax * nn, dtype=np.int64)
     y = np.empty(gmax * 3)
     sq = np.empty(gmax)
+    p_of = np.empty(gmax, dtype=np.int64)
     r2 = math.sqrt(2.0)
     with_null = 0
     for c in range(ncell):
@@ -352,12 +363,9 @@ def filter_cells_stress(order, starts, idx, gw, vol0, F, S, tol, hats):
         npc = starts[c + 1] - s0
         if npc == 0:
             continue
-        for q in range(npc):
-            p = order[s0 + q]
-            J = F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2]
-            if J <= 0.0:
-                return with_null, p
-            sq[q] = math.sqrt(J * vol0[p, 0])
+        bad = _cell_weights(order, s0, npc, F, vol0, 2, sq, p_of)
+        if bad >= 0:
+            return with_null, bad
         k = _local_mapping(order, s0, npc, idx, gw, sq, 2, hats, G, nodes)
         m = 3 * npc
         for q in range(npc):
