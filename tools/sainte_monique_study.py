@@ -6,6 +6,8 @@ time step, the algorithmic damping and the null-space filter, and the grid.
     .venv/bin/python tools/sainte_monique_study.py --ranks 1                # every variant
     .venv/bin/python tools/sainte_monique_study.py --only ref,st1 --ranks 2
     .venv/bin/python tools/sainte_monique_study.py --redraw
+    .venv/bin/python tools/sainte_monique_study.py --snapshot out/sainte_monique/full_h1/full \
+        --png docs/img/sainte_monique_full_h1.png --xmin -100
 
 A variant is stage 2 (options/sainte_monique_undrained.opts) with some options replaced,
 dropped or added, plus base options on the command line (the grid, the barrier body).
@@ -209,7 +211,7 @@ def draw(rows):
                   rows["ref"][0]["landslide"]["reference_time_s"])
 
 
-def snapshots(h5, png, t_ref, times=(5.0, 10.0, 20.0, 30.0, 40.0)):
+def snapshots(h5, png, t_ref, times=(5.0, 10.0, 20.0, 30.0, 40.0), xmin=0.0):
     """The seed's Fig. 41-42: plastic shear strain and speed at times after the erosion."""
     import h5py
     import matplotlib
@@ -236,7 +238,7 @@ def snapshots(h5, png, t_ref, times=(5.0, 10.0, 20.0, 30.0, 40.0)):
                                     vmax=5)
             for a in ax[row]:
                 a.set_aspect("equal")
-                a.set_xlim(0, 240)
+                a.set_xlim(xmin, 240)
                 a.set_ylim(0, 30)
                 a.set_ylabel(f"t = {have[k]:.0f} s")
         ax[0, 0].set_title("plastic shear strain xi (log10)")
@@ -254,7 +256,17 @@ def main():
     ap.add_argument("--ranks", type=int, default=1)
     ap.add_argument("--force", action="store_true")
     ap.add_argument("--redraw", action="store_true")
+    ap.add_argument("--snapshot", metavar="STEM", help="only draw the snapshots of the run "
+                    "that wrote STEM.h5 and STEM.json (e.g. a full-scene run) into --png")
+    ap.add_argument("--png", default="")
+    ap.add_argument("--xmin", type=float, default=0.0)
     a = ap.parse_args()
+    if a.snapshot:
+        with open(a.snapshot + ".json") as fh:
+            t_ref = json.load(fh)["landslide"]["reference_time_s"]
+        snapshots(a.snapshot + ".h5", a.png, t_ref, times=(5.0, 15.0, 20.0, 30.0, 37.0),
+                  xmin=a.xmin)
+        return
     os.makedirs(OUT, exist_ok=True)
     if not a.redraw:
         for name in a.only.split(","):
