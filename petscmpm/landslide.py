@@ -25,6 +25,9 @@ all particles (collective, no gather):
                     particles in the same grid cell, sqrt(sum m (s - s_c)^2 / sum m) [Pa],
                     and the share of the moved mass in vertical tension (sigma_yy > 0)
 
+``-landslide_bodies`` restricts every measure to the particles of the named bodies (a
+debris barrier's own settlement would otherwise count as run-out).
+
 Summary ``landslide.{retrogression_m, runout_m, peak_velocity, peak_particle_speed,
 time_at_rest_s, max_displacement_m, moved_mass, reference_time_s, stress_oscillation_pa,
 stress_oscillation_max_pa, tension_share}`` (the oscillation as the RMS over the steps
@@ -57,6 +60,9 @@ OPTIONS = (
     Option("landslide_history", "string", "", "landslide: CSV of time, moving-mass speed, "
            "largest speed, kinetic energy, retrogression, run-out, largest displacement per "
            "step"),
+    Option("landslide_bodies", "string", "", "landslide: comma-separated scene bodies whose "
+           "particles the measures count (empty: every body); leave out e.g. a barrier, "
+           "whose own settlement would count as run-out"),
 )
 
 
@@ -67,8 +73,15 @@ class Landslide(Scene):
     def __init__(self, reader, dim):
         super().__init__(reader, dim)
         reader.add_prefix("landslide_")
-        self.crest, self.toe, self.moved, self.rest_speed, self.history = \
+        self.crest, self.toe, self.moved, self.rest_speed, self.history, measured = \
             self.read_options(reader, OPTIONS)
+        names = [b.name for b in self.bodies]
+        chosen = [n for n in measured.split(",") if n] if measured else names
+        for n in chosen:
+            if n not in names:
+                raise UserError(f"option -landslide_bodies: value {measured!r} is not allowed; "
+                                f"{n!r} is not a scene body (the bodies: {','.join(names)})")
+        self.counted = np.array([n in chosen for n in names], dtype=np.int64)
         for name, v in (("landslide_crest", self.crest), ("landslide_toe", self.toe)):
             if not np.isfinite(v):
                 raise UserError(f"option -{name}: value {v!r} is not allowed; give the x of "
@@ -123,10 +136,12 @@ class Landslide(Scene):
         ncell = int(np.prod(ce - cs))
         if self._cells.shape[0] != ncell:
             self._cells = np.zeros((ncell, 2))
-        with sim.particles.access("x", "x_ref", "v", "mass", "stress") as (x, xr, v, m, sig):
-            loc = _measures(x, xr, v, m, self.moved, self.crest, self.toe, self.facing)
-            osc = _stress_oscillation(x, xr, sig, m, self.moved, g.lo, 1.0 / g.h, cs, ce - cs,
-                                      self._cells)
+        with sim.particles.access("x", "x_ref", "v", "mass", "stress", "body") as \
+                (x, xr, v, m, sig, body):
+            loc = _measures(x, xr, v, m, body, self.counted, self.moved, self.crest, self.toe,
+                            self.facing)
+            osc = _stress_oscillation(x, xr, sig, m, body, self.counted, self.moved, g.lo,
+                                      1.0 / g.h, cs, ce - cs, self._cells)
         mx, sm = np.empty(4), np.empty(6)
         sim.mpi.Allreduce(np.ascontiguousarray(loc[:4]), mx, op=MPI.MAX)  # elementwise
         sim.mpi.Allreduce(np.concatenate((loc[4:], osc)), sm, op=MPI.SUM)
@@ -183,11 +198,14 @@ class Landslide(Scene):
 
 
 @nb.njit(cache=True)
-def _measures(x, xr, v, m, moved, crest, toe, s):
+def _measures(x, xr, v, m, body, counted, moved, crest, toe, s):
     """This rank's [retrogression, run-out, max speed, max displacement, moved mass,
-    moved mass x speed, kinetic energy] (the module doc's definitions)."""
+    moved mass x speed, kinetic energy] (the module doc's definitions) over the particles
+    of the counted bodies."""
     out = np.zeros(7)
     for p in range(x.shape[0]):
+        if counted[body[p, 0]] == 0:
+            continue
         dx, dy = x[p, 0] - xr[p, 0], x[p, 1] - xr[p, 1]
         d = np.sqrt(dx * dx + dy * dy)
         sp = np.sqrt(v[p, 0] * v[p, 0] + v[p, 1] * v[p, 1])
@@ -203,10 +221,11 @@ def _measures(x, xr, v, m, moved, crest, toe, s):
 
 
 @nb.njit(cache=True)
-def _stress_oscillation(x, xr, stress, m, moved, lo, inv_h, cstart, cshape, cells):
+def _stress_oscillation(x, xr, stress, m, body, counted, moved, lo, inv_h, cstart, cshape,
+                        cells):
     """This rank's [sum m (s_yy - s_c)^2, 0, moved mass in vertical tension] over the moved
-    particles, s_c the mass-weighted mean sigma_yy of the moved particles of the same
-    owned cell (the migration keeps every particle in its rank's cells; the index is
+    particles of the counted bodies, s_c the mass-weighted mean sigma_yy of those particles
+    in the same owned cell (the migration keeps every particle in its rank's cells; the index is
     clamped on the upper faces)."""
     cells[:] = 0.0
     n = x.shape[0]
@@ -214,7 +233,7 @@ def _stress_oscillation(x, xr, stress, m, moved, lo, inv_h, cstart, cshape, cell
     cell = np.empty(n, dtype=np.int64)
     for p in range(n):
         dx, dy = x[p, 0] - xr[p, 0], x[p, 1] - xr[p, 1]
-        if dx * dx + dy * dy <= moved * moved:
+        if dx * dx + dy * dy <= moved * moved or counted[body[p, 0]] == 0:
             cell[p] = -1
             continue
         k = 0

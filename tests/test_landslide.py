@@ -43,7 +43,23 @@ def test_runout_counts_from_the_toe_in_the_slope_direction():
                     and abs(r["retrogression_m"] - 0.9375) < 1e-9), (s, r)
 
 
+def test_landslide_bodies_leaves_a_body_out_of_every_measure():
+    # Claim: with a second body (a block translating at 2 m/s beyond the toe) the measures
+    # over both see its run-out and its speed; -landslide_bodies soil gives exactly the
+    # one-block answer of the test above (the same 1e-9 bounds).
+    two = {**BLOCK, "scene_bodies": "soil,pad", "body_pad_geometry": "box:6,0.5,7,1.5",
+           "body_pad_material": "linear_elastic", "body_pad_E": 1e6, "body_pad_nu": 0.3,
+           "body_pad_density": 1000, "body_pad_velocity": "2,0"}
+    both = run_case(two).summary["landslide"]
+    soil = run_case({**two, "landslide_bodies": "soil"}).summary["landslide"]
+    assert all_true(both["runout_m"] > 2.0 and both["peak_velocity"] > 1.1
+                    and abs(soil["retrogression_m"] - 0.9375) < 1e-9
+                    and soil["runout_m"] == 0.0 and abs(soil["peak_velocity"] - 1.0) < 1e-9
+                    and abs(soil["max_displacement_m"] - 0.5) < 1e-9), (both, soil)
+
+
 @pytest.mark.parametrize("extra,needle", [
+    ({"landslide_bodies": "soil,barrier"}, "-landslide_bodies: value 'soil,barrier' is not"),
     ({"landslide_crest": None}, "-landslide_crest"),
     ({"landslide_toe": 2.0}, "-landslide_toe: value 2 is not allowed"),
     ({"landslide_moved": 0}, "-landslide_moved"),

@@ -34,7 +34,8 @@ BARRIER = ["-scene_bodies", "clay,crust,barrier",
            "-body_barrier_geometry", "polygon:143,10,190,10,186,14,147,14",
            "-body_barrier_density", "1631", "-body_barrier_material", "mohr_coulomb",
            "-body_barrier_E", "1e7", "-body_barrier_nu", "0.3", "-body_barrier_mc_c", "1e4",
-           "-body_barrier_mc_phi", "30", "-body_barrier_mc_psi", "0"]
+           "-body_barrier_mc_phi", "30", "-body_barrier_mc_psi", "0",
+           "-landslide_bodies", "clay,crust"]
 SNAPSHOTS = ["-mpm_output_fields", "v,stress,plastic_shear_strain,X0",
              "-mpm_output_interval", "2500"]
 
