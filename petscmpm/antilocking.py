@@ -26,6 +26,8 @@ import numba as nb
 import numpy as np
 from petsc4py import PETSc
 
+from petscmpm.transfer import no_gradient
+
 
 @nb.njit(cache=True)
 def locate_cells(x, lo, inv_h, cstart, cshape, cell):
@@ -230,12 +232,8 @@ def cell_tangent_triplets(order, starts, idx, gw, vol0, F, T0, mass, dim, rows, 
                 vol = vol0[p, 0] * (F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2])
             om = mass[p, 0] / mc
             for m in range(nn):
-                pad = True  # a stencil slot without a gradient adds nothing (see
-                for a in range(dim):  # steppers.implicit.tangent_triplets)
-                    if gw[p, m, a] != 0.0:
-                        pad = False
-                if pad:
-                    continue
+                if no_gradient(gw, p, m, dim):  # a padded slot adds nothing (see
+                    continue  # steppers.implicit.tangent_triplets)
                 node = idx[p, m]
                 j = -1
                 for t in range(nloc):

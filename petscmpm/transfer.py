@@ -33,6 +33,16 @@ def det(F, dim):
 
 
 @nb.njit(cache=True, inline="always")
+def no_gradient(gw, p, k, dim):
+    """Whether stencil slot k of particle p has no gradient (a shape that touches fewer
+    nodes than its stencil pads the rest)."""
+    for a in range(dim):
+        if gw[p, k, a] != 0.0:
+            return False
+    return True
+
+
+@nb.njit(cache=True, inline="always")
 def node_offset(idx, x, lo, h, gstart, gsize, dim, r):
     """r = x_i - x_p for local node index ``idx``."""
     if dim == 1:

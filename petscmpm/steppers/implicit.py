@@ -53,14 +53,6 @@ OPTIONS = (
 )
 
 
-@nb.njit(cache=True, inline="always")
-def _no_gradient(gw, p, k, dim):
-    for A in range(dim):
-        if gw[p, k, A] != 0.0:
-            return False
-    return True
-
-
 @nb.njit(cache=True)
 def tangent_triplets(idx, gw, vol0, F, T, dim, rows, cols, vals):
     """Triplets (ghosted-local dof indices) of Σ_p V_p^n (∇w_i)_A T_aAbB (∇w_j)_B.
@@ -77,12 +69,12 @@ def tangent_triplets(idx, gw, vol0, F, T, dim, rows, cols, vals):
         else:
             vol = vol0[p, 0] * (F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2])
         for k in range(nn):
-            if _no_gradient(gw, p, k, dim):
+            if transfer.no_gradient(gw, p, k, dim):
                 continue
             for a in range(dim):
                 r = idx[p, k] * dim + a
                 for m in range(nn):
-                    if _no_gradient(gw, p, m, dim):
+                    if transfer.no_gradient(gw, p, m, dim):
                         continue
                     for b in range(dim):
                         s = 0.0
