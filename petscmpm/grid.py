@@ -32,6 +32,7 @@ class Grid:
             raise UserError(f"option -mpm_h: value {h!r} is not allowed; the domain {box} m "
                             "must hold a whole number of cells of size h")
         self.ncells = tuple(int(n) for n in ncells)
+        self.ncells_array = np.asarray(self.ncells, dtype=np.int64)  # for the kernels
         self.nnodes = tuple(n + 1 for n in self.ncells)
         self.stencil_width = int(stencil_width)
         procs = proc_layout(self.nnodes, comm.getSize(), self.stencil_width)

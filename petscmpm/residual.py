@@ -90,8 +90,7 @@ class ResidualAssembly:
         ``transfer.p2g``), ``velocity`` replaces v_p, ``F`` the deformation gradient that
         sets the volumes V_p = det(F_p) V_p^0 (the total-Lagrangian frame passes I).
         """
-        self.loc.zeroEntries()
-        la = self.loc.getArray().reshape(-1, self.dof)
+        la = self._begin()
         names = ["x", "mass", "vol0", "F", "stress", *self.vectors]
         if particles.has("body_force"):
             names.append("body_force")
@@ -113,6 +112,36 @@ class ResidualAssembly:
                                  fv.get("body_force", self.no_body), self.gravity,
                                  fv.get("r0", self.no_hoop), fv.get("stress_zz", self.no_hoop),
                                  mode, la)
+        return self._finish(particles, stray, mode)
+
+    def assemble_fused(self, particles, kernel, param, affine=None,
+                       affine_kind=transfer.AFFINE_GIVEN):
+        """``assemble`` (both blocks, the committed stress) with the fused P2G ``kernel`` of
+        a tensor-product shape (petscmpm.fused), which evaluates the weights itself.
+        Collective."""
+        la = self._begin()
+        names = ["x", "mass", "v", "vol0", "F", "stress"]
+        if particles.has("body_force"):
+            names.append("body_force")
+        with particles.access(*names) as views:
+            fv = dict(zip(names, views, strict=True))
+            g = self.grid
+            stray = kernel(fv["x"], g.lo, g.h, g.ncells_array, g.ghost_start, g.ghost_size,
+                           param, fv["mass"], fv["v"],
+                           self.no_affine if affine is None else affine,
+                           transfer.AFFINE_NONE if affine is None else affine_kind,
+                           fv["vol0"], fv["F"], fv["stress"],
+                           fv.get("body_force", self.no_body), self.gravity, la)
+        return self._finish(particles, stray, transfer.MASS_MOMENTUM | transfer.FORCES)
+
+    def _begin(self):
+        """The zeroed ghosted local array a P2G accumulates into."""
+        self.loc.zeroEntries()
+        return self.loc.getArray().reshape(-1, self.dof)
+
+    def _finish(self, particles, stray, mode):
+        """Check for a stray particle, sum the ghosted contributions into the owned nodes
+        and add the nodal loads; the owned array."""
         stray_id = particles.flagged_id(stray)
         if stray_id >= 0:
             raise RuntimeError(f"P2G: particle id {stray_id} reaches nodes outside its rank's "

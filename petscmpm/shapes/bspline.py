@@ -13,6 +13,8 @@ for quadratic, -1/6 for cubic).
 
 from __future__ import annotations
 
+import math
+
 import numba as nb
 
 from petscmpm.shapes.tensor import TensorShape, tensor_evaluate
@@ -20,7 +22,7 @@ from petscmpm.shapes.tensor import TensorShape, tensor_evaluate
 
 @nb.njit(cache=True, inline="always")
 def bspline2_1d(xr, ncell, param, w, dw):
-    base = int((xr + 0.5) // 1.0) - 1  # nearest node - 1
+    base = int(math.floor(xr + 0.5)) - 1  # nearest node - 1
     for k in range(3):
         d = xr - (base + k)
         a = abs(d)
@@ -40,7 +42,7 @@ def bspline2_1d(xr, ncell, param, w, dw):
 
 @nb.njit(cache=True, inline="always")
 def bspline3_1d(xr, ncell, param, w, dw):
-    base = int(xr // 1.0) - 1
+    base = int(math.floor(xr)) - 1
     for k in range(4):
         d = xr - (base + k)
         a = abs(d)

@@ -17,6 +17,8 @@ lie up to ``-mpm_cpdi_reach`` cells from the particle's cell (ghost width reach 
 
 from __future__ import annotations
 
+import math
+
 import numba as nb
 import numpy as np
 
@@ -32,7 +34,7 @@ OPTIONS = (
 @nb.njit(cache=True, inline="always")
 def _cell(xc, lo, h, ncell):
     xr = (xc - lo) / h
-    b = int(xr // 1.0)
+    b = int(math.floor(xr))
     if b < 0:
         b = 0
     elif b > ncell - 1:

@@ -40,7 +40,7 @@ def _hat_integral(s):
 @nb.njit(cache=True, inline="always")
 def cpgimp_1d(xr, ncell, lp, w, dw):
     """Four nodes per direction cover the support |x_p - x_i| < h + l for l < h."""
-    base = int((xr - lp) // 1.0)
+    base = int(math.floor(xr - lp))
     inv = 0.5 / lp
     for k in range(4):
         d = xr - (base + k)

@@ -7,6 +7,8 @@ piecewise-quadratic weight of support |x - x_i| < h + l_p.
 
 from __future__ import annotations
 
+import math
+
 import numba as nb
 import numpy as np
 
@@ -31,7 +33,7 @@ def gimp_weight(d, lp):
 @nb.njit(cache=True, inline="always")
 def gimp_1d(xr, ncell, lp, w, dw):
     """Three nodes per direction cover the support when lp <= 1/2."""
-    base = int((xr - lp) // 1.0)
+    base = int(math.floor(xr - lp))
     for k in range(3):
         wk, dk = gimp_weight(xr - (base + k), lp)
         w[k] = wk

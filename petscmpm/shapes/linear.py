@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numba as nb
 
 from petscmpm.shapes.tensor import TensorShape, tensor_evaluate
@@ -10,7 +12,7 @@ from petscmpm.shapes.tensor import TensorShape, tensor_evaluate
 @nb.njit(cache=True, inline="always")
 def linear_1d(xr, ncell, param, w, dw):
     """N_0 = 1 - xi, N_1 = xi on the cell holding the particle (xi in [0, 1])."""
-    base = int(xr // 1.0)
+    base = int(math.floor(xr))
     if base < 0:
         base = 0
     elif base > ncell - 1:

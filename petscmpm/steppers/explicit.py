@@ -18,6 +18,7 @@ every velocity update:
 from __future__ import annotations
 
 import math
+from contextlib import nullcontext
 
 import numba as nb
 import numpy as np
@@ -62,6 +63,10 @@ OPTIONS = (
            choices=("displacement", "velocity")),
     Option("mpm_genalpha_force", "bool", False, "run generalized-alpha with a dt above its "
            "stability limit Omega_s h / (2 c)"),
+    Option("mpm_fused_kernels", "bool", True, "evaluate the tensor-product shape functions "
+           "(linear, ugimp, cpgimp, bspline2/3) inside P2G and G2P instead of a per-step "
+           "cache, in 2D USL runs with the lumped projection and no anti-locking, filter, "
+           "axisymmetry or field per body (petscmpm.fused; the same results, faster)"),
 )
 
 
@@ -289,6 +294,9 @@ class ExplicitStepper:
         self.vmax = 0.0
         self.external_work = 0.0  # this rank's share, summed in energies()
         self.started = False
+        self.fused_option = reader.get("mpm_fused_kernels")
+        self.fused = None  # the shape's fused (P2G, G2P) kernels, () if none; first step
+        self._no_b = np.zeros((0, dim * dim))
 
     def _read_update(self, reader):
         self.update = reader.get("mpm_velocity_update")
@@ -395,8 +403,13 @@ class ExplicitStepper:
                 Lp[:] = L[:, :Lp.shape[1]]
 
     def step(self, sim, dt, step, time):
-        grid, parts, cache, timer, dim = sim.grid, sim.particles, sim.cache, sim.timers, sim.dim
+        grid, parts, cache, timer = sim.grid, sim.particles, sim.cache, sim.timers
         n = parts.local_size
+        if self.fused is None:
+            self.fused = self.fused_kernels(sim) or ()
+        if self.fused:  # the plain explicit step needs no start() when it can be fused
+            self.started = True
+            return self._fused_step(sim, dt, step, time)
         with timer("Shape"):
             cache.resize(n)
             with parts.access("x") as x:
@@ -413,7 +426,7 @@ class ExplicitStepper:
             self.start(sim, cache)
         affine_name = self.affine_field()
         kind = self.affine_kind(sim.shape)
-        aff = parts.access(affine_name) if affine_name else _null()
+        aff = parts.access(affine_name) if affine_name else nullcontext()
         with aff as affine:
             if self.scheme == "usf":  # stress first, from the grid velocity of the old state
                 with timer("P2G"):
@@ -425,18 +438,7 @@ class ExplicitStepper:
             with timer("P2G"):
                 g = self._p2g(sim, parts, cache, affine=affine, affine_kind=kind)
 
-        with timer("Grid update"):
-            sim.assembly.residual(g, None, self.resid)
-            # f_int + f_ext on owned nodes (reactions), summed over the bodies' fields
-            self.node_forces = self.layout.node_sum(self.resid)
-            out = self.out_glob.getArray().reshape(-1, self.ncol * dim)
-            self.external_work += self.grid_update(sim, g, dt, out)
-            if sim.couplings:
-                self.contact(sim, g, dt, out)
-                for c in sim.couplings:
-                    c.finish(sim, dt, time)
-            self.dm_out.globalToLocal(self.out_glob, self.out_loc)
-            loc = self.out_loc.getArray(readonly=True).reshape(-1, self.ncol * dim)
+        loc = self._grid_step(sim, g, dt, time)
 
         # USL with the grid's v^{n+1}: the G2P pass forms L on the way
         self._fused_l = self.scheme == "usl" and self.strain_col == 0 and not self.genalpha \
@@ -458,6 +460,48 @@ class ExplicitStepper:
                 bad_stress = first_nonfinite(stress)
         self._check(sim, dt, step, time, bad, vmax, imax, bad_stress)
 
+    def _fused_step(self, sim, dt, step, time):
+        """The USL step of ``step`` with the fused kernels (petscmpm.fused): no shape cache;
+        the weights are evaluated inside P2G and again inside G2P, which also forms L and
+        checks the speeds."""
+        grid, parts, timer = sim.grid, sim.particles, sim.timers
+        p2g, g2p = self.fused
+        with timer("Shape"):
+            param = sim.shape.param(grid, parts)  # cpGIMP: half-widths from F (else fixed)
+        affine_name = self.affine_field()
+        with timer("P2G"), (parts.access(affine_name) if affine_name else nullcontext()) \
+                as affine:
+            g = sim.assembly.assemble_fused(parts, p2g, param, affine=affine,
+                                            affine_kind=self.affine_kind(sim.shape))
+        loc = self._grid_step(sim, g, dt, time)
+        L = self.L.get(parts.local_size)
+        with timer("G2P"), parts.access("x", "v") as (x, v), \
+                (parts.access("B") if self.update == "apic" else nullcontext(self._no_b)) as B:
+            bad, vmax, imax = g2p(x, grid.lo, grid.h, grid.ncells_array, grid.ghost_start,
+                                  grid.ghost_size, param, loc, dt, self.flip, v, L, B)
+        with timer("Material"):
+            self._stress_update(sim, None, loc, 0, dt, have_l=True)
+            with parts.access("stress") as stress:
+                bad_stress = first_nonfinite(stress)
+        self._check(sim, dt, step, time, bad, vmax, imax, bad_stress)
+
+    def _grid_step(self, sim, g, dt, time):
+        """Residual, grid update and couplings on the P2G array ``g``; the ghosted local
+        grid array [v^{n+1}, a, ...] the particles read."""
+        dim = sim.dim
+        with sim.timers("Grid update"):
+            sim.assembly.residual(g, None, self.resid)
+            # f_int + f_ext on owned nodes (reactions), summed over the bodies' fields
+            self.node_forces = self.layout.node_sum(self.resid)
+            out = self.out_glob.getArray().reshape(-1, self.ncol * dim)
+            self.external_work += self.grid_update(sim, g, dt, out)
+            if sim.couplings:
+                self.contact(sim, g, dt, out)
+                for c in sim.couplings:
+                    c.finish(sim, dt, time)
+            self.dm_out.globalToLocal(self.out_glob, self.out_loc)
+            return self.out_loc.getArray(readonly=True).reshape(-1, self.ncol * dim)
+
     def _refresh_bc(self, sim):
         """The grid's BC mask and prescribed velocities (moving regions change them) for
         every field's row."""
@@ -465,6 +509,18 @@ class ExplicitStepper:
         B = self.layout.count
         self.mask.reshape(-1, B, dim)[:] = sim.grid.bc_mask.reshape(-1, 1, dim)
         self.vbc.reshape(-1, B, dim)[:] = sim.grid.bc_velocity.reshape(-1, 1, dim)
+
+    def fused_kernels(self, sim):
+        """The shape's fused (P2G, G2P) pair when this run's step can use it, else None."""
+        if not self.fused_option or self.genalpha or sim.dim != 2 or self.scheme != "usl" \
+                or self.update == "xpic" or self.projection != "lumped" \
+                or self.antilocking is not None or sim.filter is not None \
+                or self.layout.multi or self.geometry.hoop \
+                or sim.assembly.vectors != ("v",) or type(self).step is not ExplicitStepper.step:
+            return None
+        from petscmpm.fused import KERNELS
+
+        return KERNELS.get(sim.shape.name)
 
     def start(self, sim, cache):
         """Before the first step: the IMLS corner data need L_p (seed eq. 141), taken as the
@@ -647,10 +703,3 @@ class GenAlphaStepper(ExplicitStepper):
         with sim.particles.access("x", "v", "a") as (x, v, a):
             g2p_genalpha(cache.idx, cache.w, loc, dt, p.beta, p.gamma, x, v, a)
 
-
-class _null:
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc):
-        return False

@@ -1,0 +1,296 @@
+"""Fused explicit kernels: the shape functions evaluated inside P2G and G2P (2D).
+
+The general path (``residual.ShapeCache``) writes every particle's node ids, weights and
+gradients to a per-step cache that P2G and G2P then stream: 16 (linear) to 48 (cpGIMP)
+numbers per particle written once and read twice.  For the tensor-product shapes (linear,
+uGIMP, cpGIMP, quadratic and cubic B-splines) the weights are cheaper to recompute from
+x_p than to store, so these kernels evaluate the same 1D kernels (``shapes/*``) per
+particle into a few L1-resident numbers and scatter or gather straight away; the results
+are those of ``transfer.p2g`` and ``transfer.g2p_blend`` / ``apic_b`` (same operations in
+the same order; tests/test_fused.py).  The kernels are written for dim = 2: with the
+dimension a run-time value numba cannot unroll the component loops, and the generic
+kernel measured 1.5x slower (docs/performance.md).
+
+A per-shape wrapper binds the 1D kernel as a compile-time constant (numba caches a
+module-level kernel once; a function passed as an argument would not be cached).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from petscmpm.shapes.bspline import bspline2_1d, bspline3_1d
+from petscmpm.shapes.cpgimp import cpgimp_1d
+from petscmpm.shapes.gimp import gimp_1d
+from petscmpm.shapes.linear import linear_1d
+from petscmpm.shapes.tensor import reflect
+from petscmpm.transfer import AFFINE_APIC, AFFINE_APIC_GRADIENT, AFFINE_GIVEN, AFFINE_NONE
+
+
+@nb.njit(inline="always")
+def _weights(w1d, npd, fold, x, p, lo, inv_h, ncell, param, shared, wk, dwk):
+    """1D weights and derivatives of particle p in both directions (tensor.tensor_evaluate's
+    first half); returns the base nodes and whether the whole stencil lies on the grid."""
+    row = 0 if shared else p
+    bx = w1d((x[p, 0] - lo[0]) * inv_h, ncell[0], param[row, 0], wk[0], dwk[0])
+    by = w1d((x[p, 1] - lo[1]) * inv_h, ncell[1], param[row, 1], wk[1], dwk[1])
+    if fold:
+        reflect(bx, ncell[0], wk[0], dwk[0])
+        reflect(by, ncell[1], wk[1], dwk[1])
+    inside = bx >= 0 and by >= 0 and bx + npd - 1 <= ncell[0] and by + npd - 1 <= ncell[1]
+    return bx, by, inside
+
+
+@nb.njit(inline="always")
+def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affine,
+           affine_kind, vol0, F, stress, body, gravity, out):
+    """transfer.p2g (both blocks, one vector: the velocity) with the weights of the 1D
+    kernel ``w1d`` evaluated on the way.  Returns the first stray particle or -1."""
+    n = x.shape[0]
+    nloc = out.shape[0]
+    inv_h = 1.0 / h
+    shared = param.shape[0] != n or n == 1
+    has_body = body.shape[0] == n
+    wk = np.empty((2, npd))
+    dwk = np.empty((2, npd))
+    gx = gsize[0]
+    span = (npd - 1) * (1 + gx)  # last node of the stencil relative to its first
+    for p in range(n):
+        bx, by, inside = _weights(w1d, npd, fold, x, p, lo, inv_h, ncell, param, shared,
+                                  wk, dwk)
+        node0 = (bx - gstart[0]) + (by - gstart[1]) * gx
+        if inside and (node0 < 0 or node0 + span >= nloc):
+            return p
+        mp = mass[p, 0]
+        v0 = v[p, 0]
+        v1 = v[p, 1]
+        s00 = stress[p, 0]
+        s01 = stress[p, 1]
+        s10 = stress[p, 2]
+        s11 = stress[p, 3]
+        vol = vol0[p, 0] * (F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2])  # V_p = det F_p V_p^0
+        b0 = gravity[0] + (body[p, 0] if has_body else 0.0)
+        b1 = gravity[1] + (body[p, 1] if has_body else 0.0)
+        c00 = c01 = c10 = c11 = 0.0
+        x0 = x[p, 0]
+        x1 = x[p, 1]
+        if affine_kind == AFFINE_GIVEN:
+            c00, c01, c10, c11 = affine[p, 0], affine[p, 1], affine[p, 2], affine[p, 3]
+        elif affine_kind == AFFINE_APIC:
+            # C = B D^-1, D = sum_i w_ip r r^T (transfer.apic_c)
+            d00 = d01 = d10 = d11 = 0.0
+            for b in range(npd):
+                for a in range(npd):
+                    if not (inside or (0 <= bx + a <= ncell[0] and 0 <= by + b <= ncell[1])):
+                        continue  # off the grid: the cache pads it with zero weight
+                    wgt = wk[0, a] * wk[1, b]
+                    r0 = lo[0] + h * (bx + a) - x0
+                    r1 = lo[1] + h * (by + b) - x1
+                    d00 += wgt * r0 * r0
+                    d01 += wgt * r0 * r1
+                    d10 += wgt * r1 * r0
+                    d11 += wgt * r1 * r1
+            det_d = d00 * d11 - d01 * d10
+            i00 = d11 / det_d
+            i01 = -d01 / det_d
+            i11 = d00 / det_d
+            B = affine[p]
+            c00 = B[0] * i00 + B[1] * i01
+            c01 = B[0] * i01 + B[1] * i11
+            c10 = B[2] * i00 + B[3] * i01
+            c11 = B[2] * i01 + B[3] * i11
+        for b in range(npd):
+            wy = wk[1, b]
+            dy = dwk[1, b]
+            for a in range(npd):
+                if not (inside or (0 <= bx + a <= ncell[0] and 0 <= by + b <= ncell[1])):
+                    continue  # off the grid: the cache pads it with zero weight
+                i = node0 + a + b * gx
+                if not inside and (i < 0 or i >= nloc):
+                    return p
+                wgt = wk[0, a] * wy
+                g0 = dwk[0, a] * wy * inv_h
+                g1 = wk[0, a] * dy * inv_h
+                out[i, 0] += wgt * mp
+                out[i, 1] += wgt * mp * v0
+                out[i, 2] += wgt * mp * v1
+                out[i, 3] -= vol * (s00 * g0 + s01 * g1)  # f_int = -V sigma . grad w
+                out[i, 4] -= vol * (s10 * g0 + s11 * g1)
+                out[i, 5] += wgt * mp * b0
+                out[i, 6] += wgt * mp * b1
+        if affine_kind == AFFINE_NONE:
+            continue
+        # the affine part of the momentum, node by node after the rest (each node's sum
+        # sees the same additions in the same order as transfer.p2g's)
+        for b in range(npd):
+            wy = wk[1, b]
+            dy = dwk[1, b]
+            for a in range(npd):
+                if not (inside or (0 <= bx + a <= ncell[0] and 0 <= by + b <= ncell[1])):
+                    continue
+                i = node0 + a + b * gx
+                wgt = wk[0, a] * wy
+                if affine_kind == AFFINE_APIC_GRADIENT:
+                    g0 = dwk[0, a] * wy * inv_h
+                    g1 = wk[0, a] * dy * inv_h
+                    out[i, 1] += mp * (affine[p, 0] * g0 + affine[p, 1] * g1)
+                    out[i, 2] += mp * (affine[p, 2] * g0 + affine[p, 3] * g1)
+                else:
+                    r0 = lo[0] + h * (bx + a) - x0
+                    r1 = lo[1] + h * (by + b) - x1
+                    out[i, 1] += wgt * mp * (c00 * r0 + c01 * r1)
+                    out[i, 2] += wgt * mp * (c10 * r0 + c11 * r1)
+    return -1
+
+
+@nb.njit(inline="always")
+def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
+    """transfer.apic_b (when B has a row per particle), transfer.g2p_blend (with L when L
+    has a row per particle) and explicit.speed_check in one pass, the weights evaluated on
+    the way.  ``grid`` (nodes, >= 4): [v^{n+1}, a, ...].  Returns (first non-finite
+    particle or -1, max |v_p|, its particle)."""
+    n = x.shape[0]
+    inv_h = 1.0 / h
+    shared = param.shape[0] != n or n == 1
+    with_l = L.shape[0] == n
+    with_b = B.shape[0] == n
+    wk = np.empty((2, npd))
+    dwk = np.empty((2, npd))
+    gx = gsize[0]
+    bad = -1
+    vmax = 0.0
+    imax = 0
+    for p in range(n):
+        bx, by, inside = _weights(w1d, npd, fold, x, p, lo, inv_h, ncell, param, shared,
+                                  wk, dwk)
+        node0 = (bx - gstart[0]) + (by - gstart[1]) * gx
+        x0 = x[p, 0]
+        x1 = x[p, 1]
+        sv0 = sv1 = sa0 = sa1 = 0.0
+        l00 = l01 = l10 = l11 = 0.0
+        b00 = b01 = b10 = b11 = 0.0
+        for b in range(npd):
+            wy = wk[1, b]
+            dy = dwk[1, b]
+            for a in range(npd):
+                if not (inside or (0 <= bx + a <= ncell[0] and 0 <= by + b <= ncell[1])):
+                    continue  # off the grid: the cache pads it with zero weight
+                i = node0 + a + b * gx
+                wgt = wk[0, a] * wy
+                g0 = dwk[0, a] * wy * inv_h
+                g1 = wk[0, a] * dy * inv_h
+                u0 = grid[i, 0]
+                u1 = grid[i, 1]
+                sv0 += wgt * u0
+                sa0 += wgt * grid[i, 2]
+                sv1 += wgt * u1
+                sa1 += wgt * grid[i, 3]
+                if with_l:
+                    l00 += u0 * g0
+                    l01 += u0 * g1
+                    l10 += u1 * g0
+                    l11 += u1 * g1
+                if with_b:  # B_p = sum_i w_ip v_i (x_i - x_p)^T at the old position
+                    r0 = lo[0] + h * (bx + a) - x0
+                    r1 = lo[1] + h * (by + b) - x1
+                    b00 += wgt * u0 * r0
+                    b01 += wgt * u0 * r1
+                    b10 += wgt * u1 * r0
+                    b11 += wgt * u1 * r1
+        if with_b:
+            B[p, 0] = b00
+            B[p, 1] = b01
+            B[p, 2] = b10
+            B[p, 3] = b11
+        if with_l:
+            L[p, 0] = l00
+            L[p, 1] = l01
+            L[p, 2] = l10
+            L[p, 3] = l11
+        # v <- flip (v + dt S a) + (1 - flip) S v^{n+1};  x <- x + dt S v^{n+1} (seed eq. 14)
+        v[p, 0] = flip * (v[p, 0] + dt * sa0) + (1.0 - flip) * sv0
+        x[p, 0] = x0 + dt * sv0
+        v[p, 1] = flip * (v[p, 1] + dt * sa1) + (1.0 - flip) * sv1
+        x[p, 1] = x1 + dt * sv1
+        s = v[p, 0] * v[p, 0] + v[p, 1] * v[p, 1]
+        if not np.isfinite(s):
+            if bad < 0:
+                bad = p
+            continue
+        if s > vmax:
+            vmax = s
+            imax = p
+    return bad, np.sqrt(vmax), imax
+
+
+# ---------------------------------------------------------------- per-shape wrappers
+@nb.njit(cache=True)
+def p2g_linear(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0,
+               F, stress, body, gravity, out):
+    return p2g_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, mass, v,
+                  affine, affine_kind, vol0, F, stress, body, gravity, out)
+
+
+@nb.njit(cache=True)
+def g2p_linear(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
+    return g2p_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, grid, dt,
+                  flip, v, L, B)
+
+
+@nb.njit(cache=True)
+def p2g_ugimp(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0,
+              F, stress, body, gravity, out):
+    return p2g_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
+                  affine, affine_kind, vol0, F, stress, body, gravity, out)
+
+
+@nb.njit(cache=True)
+def g2p_ugimp(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
+    return g2p_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
+                  flip, v, L, B)
+
+
+@nb.njit(cache=True)
+def p2g_cpgimp(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0,
+               F, stress, body, gravity, out):
+    return p2g_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
+                  affine, affine_kind, vol0, F, stress, body, gravity, out)
+
+
+@nb.njit(cache=True)
+def g2p_cpgimp(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
+    return g2p_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
+                  flip, v, L, B)
+
+
+@nb.njit(cache=True)
+def p2g_bspline2(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind,
+                 vol0, F, stress, body, gravity, out):
+    return p2g_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
+                  affine, affine_kind, vol0, F, stress, body, gravity, out)
+
+
+@nb.njit(cache=True)
+def g2p_bspline2(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
+    return g2p_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
+                  flip, v, L, B)
+
+
+@nb.njit(cache=True)
+def p2g_bspline3(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind,
+                 vol0, F, stress, body, gravity, out):
+    return p2g_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
+                  affine, affine_kind, vol0, F, stress, body, gravity, out)
+
+
+@nb.njit(cache=True)
+def g2p_bspline3(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
+    return g2p_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
+                  flip, v, L, B)
+
+
+KERNELS = {"linear": (p2g_linear, g2p_linear), "ugimp": (p2g_ugimp, g2p_ugimp),
+           "cpgimp": (p2g_cpgimp, g2p_cpgimp), "cpgimp_stretch": (p2g_cpgimp, g2p_cpgimp),
+           "bspline2": (p2g_bspline2, g2p_bspline2),
+           "bspline3": (p2g_bspline3, g2p_bspline3)}

@@ -1,0 +1,60 @@
+"""Fused explicit kernels (petscmpm/fused.py): the shape functions evaluated inside P2G and
+G2P give the particle fields of the cached path, on 1 and 2 ranks, for every tensor shape."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from mpmtest import COMM, all_true, read_opts_file, run_case
+from petsc4py import PETSc
+
+FIELDS = ["x", "v", "F", "stress"]
+# Sulsky's colliding disks to just after the impact (t = 2.5 s, 580 steps): the disks meet
+# on the rank boundary of 2 ranks, particles change rank and leave their cells
+DISKS = {**read_opts_file("colliding_disks.opts"), "mpm_final_time": 2.5}
+# an elastic column under self-weight on rollers: body forces and the stencils that the
+# B-splines' and GIMP's boundary treatment folds at the walls and base; 60 steps
+COLUMN = {**read_opts_file("column_self_weight_explicit.opts"), "mpm_max_steps": 60,
+          "mpm_monitor": 0}
+
+
+def _difference(opts, comm=None):
+    """Largest relative difference, field by field (scaled by the field's largest value),
+    between the fused and the cached run (on every rank: the value of rank 0)."""
+    runs = [run_case({**opts, "mpm_fused_kernels": f}, comm=comm) for f in ("true", "false")]
+    fields = [s.gather_fields(FIELDS) for s in runs]
+    assert runs[0].stepper.fused and not runs[1].stepper.fused
+    worst = 0.0
+    if (comm or COMM).rank == 0:
+        for name in FIELDS:
+            a, b = fields[0][name], fields[1][name]
+            scale = max(np.abs(b).max(), 1e-300)
+            worst = max(worst, float(np.abs(a - b).max() / scale))
+    return worst
+
+
+CASES = [("linear", "flip", DISKS), ("linear", "apic", DISKS), ("ugimp", "blend", DISKS),
+         ("bspline2", "apic", DISKS), ("bspline3", "pic", DISKS), ("cpgimp", "flip", DISKS),
+         ("ugimp", "flip", COLUMN), ("bspline2", "apic", COLUMN), ("cpgimp_stretch", "flip",
+                                                                     COLUMN)]
+
+
+@pytest.mark.parametrize("shape,update,base", CASES,
+                         ids=[f"{s}-{u}-{'disks' if b is DISKS else 'column'}"
+                              for s, u, b in CASES])
+def test_fused_kernels_give_the_cached_fields(shape, update, base):
+    # Claim: the fused kernels do the cached path's operations in the same order, so the
+    # fields agree to round-off on 2 ranks and on 1 (measured 0: bit-identical; bound
+    # 1e-12 relative, the issue's)
+    opts = {**base, "mpm_shape": shape, "mpm_velocity_update": update}
+    two = _difference(opts)
+    one = COMM.bcast(_difference(opts, comm=PETSc.COMM_SELF) if COMM.rank == 0 else None)
+    PETSc.Sys.Print(f"\nfused vs cached, {shape} {update}: {two:.1e} (2 ranks), "
+                    f"{one:.1e} (1 rank)")
+    assert all_true(two <= 1e-12 and one <= 1e-12)
+
+
+def test_fused_kernels_are_not_used_where_the_step_needs_the_cache():
+    # Claim: anti-locking (reads the cache in the material pass) keeps the cached path
+    sim = run_case({**DISKS, "mpm_max_steps": 2, "mpm_antilocking": "cell"})
+    assert all_true(not sim.stepper.fused)
