@@ -10,6 +10,10 @@ Runs options/bench_block.opts (2D elastic block, 4 particles per cell, linear el
 particle-steps per second per core, parallel efficiency and the share of each PETSc log
 phase (Shape, P2G, Grid update, G2P, Material, Migration; the same phases are PETSc log
 stages for -log_view) in the time-stepping loop, first step (JIT/cache load) excluded.
+Where a same-work C kernel exists (petscmpm.refkernel: linear USL FLIP linear elastic;
+quadratic B-spline APIC neo-Hookean with ``--set mpm_velocity_update=apic --set
+mpm_material=neo_hookean``) it runs before and after each petscmpm run at the same particle
+count and the table gives petscmpm's per-core rate over the C kernel's faster run.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ import os
 import subprocess
 import sys
 import tempfile
+
+from petscmpm import refkernel
 
 STAGES = ("Shape", "P2G", "Grid update", "G2P", "Material", "Migration")
 
@@ -77,10 +83,19 @@ def main(argv=None):
     ap.add_argument("--contact", action="store_true",
                     help="instead: the two-body scene with one velocity field per body "
                          "(-contact_fields body) against one field for both")
+    ap.add_argument("--no-reference", action="store_true",
+                    help="do not build and run the same-work C kernels (petscmpm.refkernel)")
     ap.add_argument("--frames", default="",
                     help="instead: implicit updated vs total frame on the large-strain "
                          "column at these h (comma list)")
+    ap.add_argument("--compare", default="",
+                    help="instead: before/after table: runs without and with this option "
+                         "(name=value) alternate --repeat times with the C kernel, the "
+                         "fastest of each kept")
+    ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args(argv)
+    if a.compare:
+        return compare(a)
     if a.scenes:
         return scenes(a)
     if a.contact:
@@ -93,18 +108,28 @@ def main(argv=None):
         return filter_overhead(a)
     if a.column:
         return column(a)
+    extra = _set_options(a.set)
+    given = dict(zip(extra[::2], extra[1::2], strict=True))
     print("| shape | particles | ranks | particle-steps/s | per core | efficiency | "
-          + " | ".join(STAGES) + " | other |")
-    print("|---|---|---|---|---|---|" + "---|" * (len(STAGES) + 1))
-    extra = []
-    for item in a.set:
-        k, _, v = item.partition("=")
-        extra += [k if k.startswith("-") else "-" + k, v]
+          + " | ".join(STAGES) + " | other | C kernel | per core / C |")
+    print("|---|---|---|---|---|---|" + "---|" * (len(STAGES) + 3))
     for shape in a.shapes.split(","):
+        kernel = None if a.no_reference else refkernel.matching(
+            shape, given.get("-mpm_velocity_update", "flip"),
+            given.get("-mpm_material", "linear_elastic"))
         for npart in (float(s) for s in a.particles.split(",")):
             base = None
+            c_rate = None
             for ranks in (int(r) for r in a.ranks.split(",")):
+                # the C kernel before and after the petscmpm run; its faster run counts
+                # (the ratio is then a lower bound on this noisy machine)
+                c_runs = [refkernel.run(kernel, refkernel.grid_for(kernel, npart), a.steps)] \
+                    if kernel else []
                 s = run(block_h(npart), shape, ranks, a.steps, extra=extra)
+                if kernel:
+                    c_runs.append(refkernel.run(kernel, refkernel.grid_for(kernel, npart),
+                                                a.steps))
+                    c_rate = max(r for _, r in c_runs)
                 rate = s["particle_steps_per_s"]
                 per_core = rate / ranks
                 base = base or per_core
@@ -113,8 +138,57 @@ def main(argv=None):
                 shares = " | ".join(f"{100 * st.get(k, 0.0) / loop:.0f} %" for k in STAGES)
                 other = 1 - sum(st.get(k, 0.0) for k in STAGES) / loop
                 shares += f" | {100 * other:.0f} %"
+                ref = (f"{c_rate:.3g} ({c_runs[0][0]:.3g} particles) | "
+                       f"{per_core / c_rate:.2f}") if c_rate else "— | —"
                 print(f"| {shape} | {s['particles']:.3g} | {ranks} | {rate:.3g} | "
-                      f"{per_core:.3g} | {per_core / base:.2f} | {shares} |", flush=True)
+                      f"{per_core:.3g} | {per_core / base:.2f} | {shares} | {ref} |",
+                      flush=True)
+
+
+def _set_options(items):
+    extra = []
+    for item in items:
+        k, _, v = item.partition("=")
+        extra += [k if k.startswith("-") else "-" + k, v]
+    return extra
+
+
+def compare(a):
+    """Before (``--compare`` option left at its default) and after (set) on 1 rank, each
+    configuration's runs alternating with the other's and with the same-work C kernel's
+    ``--repeat`` times; the fastest run of each is kept (the machine is shared and noisy:
+    the ratio to C is the figure that carries over)."""
+    extra = _set_options(a.set)
+    given = dict(zip(extra[::2], extra[1::2], strict=True))
+    after = _set_options([a.compare])
+    phases = ("Shape", "P2G", "G2P", "Material", "Grid update", "Migration")
+    print(f"| shape | particles | {a.compare} | particle-steps/s | "
+          + " | ".join(f"{p} [ns]" for p in phases) + " | C kernel | / C |")
+    print("|---|---|---|---|" + "---|" * len(phases) + "---|---|")
+    for shape in a.shapes.split(","):
+        kernel = None if a.no_reference else refkernel.matching(
+            shape, given.get("-mpm_velocity_update", "flip"),
+            given.get("-mpm_material", "linear_elastic"))
+        for npart in (float(s) for s in a.particles.split(",")):
+            best = {}
+            c_best = 0.0
+            for _ in range(a.repeat):
+                for label, opts in (("default", []), ("set", after)):
+                    s = run(block_h(npart), shape, 1, a.steps, extra=[*extra, *opts])
+                    if label not in best or s["particle_steps_per_s"] > \
+                            best[label]["particle_steps_per_s"]:
+                        best[label] = s
+                if kernel:
+                    c_best = max(c_best, refkernel.run(
+                        kernel, refkernel.grid_for(kernel, npart), a.steps)[1])
+            for label, s in best.items():
+                per = 1e9 / (s["particles"] * max(1, s["steps"] - 1))  # ns per particle-step
+                ph = " | ".join(f"{per * s['phase_time_s'].get(p, 0.0):.0f}" for p in phases)
+                rate = s["particle_steps_per_s"]
+                ref = f"{c_best:.3g} | {rate / c_best:.2f}" if c_best else "— | —"
+                value = "default" if label == "default" else a.compare.partition("=")[2]
+                print(f"| {shape} | {s['particles']:.3g} | {value} | {rate:.3g} | {ph} | "
+                      f"{ref} |", flush=True)
 
 
 def column(a):

@@ -253,10 +253,19 @@ def update_f_row(L, dt, F, p, dim, Fn):
 @nb.njit(cache=True)
 def update_deformation_gradient(L, dt, F):
     """F^{n+1} = (I + dt L) F^n for every particle (seed eq. 11)."""
-    n = F.shape[0]
-    dim = int(np.sqrt(F.shape[1]) + 0.5)
+    # the dimension as a compile-time constant lets numba unroll the row products
+    if F.shape[1] == 1:
+        _update_f(1, L, dt, F)
+    elif F.shape[1] == 4:
+        _update_f(2, L, dt, F)
+    else:
+        _update_f(3, L, dt, F)
+
+
+@nb.njit(inline="always")
+def _update_f(dim, L, dt, F):
     Fn = np.empty(dim * dim)
-    for p in range(n):
+    for p in range(F.shape[0]):
         update_f_row(L, dt, F, p, dim, Fn)
 
 

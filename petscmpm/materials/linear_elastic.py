@@ -23,8 +23,18 @@ def _update(L, dt, lame, F, eps, stress0, stress, ezz, szz):
     in one pass; ``lame`` rows [lambda, mu] (one, or one per particle), ``stress0`` (n, dd)
     or empty.  Axisymmetric: ``ezz``, ``szz`` (n, 1) the hoop strain and stress, with
     eps_tt += dt L[:, 4] and tr(eps) including it; plane: (0, 1) arrays."""
-    n, dd = eps.shape
-    dim = 1 if dd == 1 else 2
+    # the dimension as a compile-time constant: numba unrolls the component loops (2x
+    # faster than with dim a run-time value)
+    if eps.shape[1] == 1:
+        _update_dim(1, L, dt, lame, F, eps, stress0, stress, ezz, szz)
+    else:
+        _update_dim(2, L, dt, lame, F, eps, stress0, stress, ezz, szz)
+
+
+@nb.njit(inline="always")
+def _update_dim(dim, L, dt, lame, F, eps, stress0, stress, ezz, szz):
+    n = eps.shape[0]
+    dd = dim * dim
     Fn = np.empty(dd)
     pre = stress0.shape[0] == n and n > 0
     hoop = ezz.shape[0] == n and n > 0

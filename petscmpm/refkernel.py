@@ -1,0 +1,79 @@
+"""The same-work C reference kernels (``../shared/refkernel``): build and run them.
+
+``python -m petscmpm.bench`` runs the matching C kernel in the same invocation as each
+1-rank petscmpm run and prints the ratio petscmpm / C, the figure of merit on a noisy
+shared machine.  The kernels are plain serial C programs of one explicit MPM step
+(see their README); they are built with ``gcc -O3 -march=native`` into a cache directory.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import subprocess
+from pathlib import Path
+
+# name -> (petscmpm options it matches, particles for a given ng, extra gcc flags)
+KERNELS = {
+    "mpm2d_linear": {
+        "match": {"shape": "linear", "velocity_update": "flip", "material": "linear_elastic"},
+        "particles": lambda ng: 4 * ng * ng,          # the unit box, 2 x 2 per cell
+        "flags": [],
+    },
+    "mpm2d_bspline2_apic": {
+        "match": {"shape": "bspline2", "velocity_update": "apic", "material": "neo_hookean"},
+        "particles": lambda ng: 2.56 * ng * ng,  # [0.1, 0.9]^2, 2 x 2 per cell
+        "flags": ["-fopenmp"],
+    },
+}
+RATE = re.compile(r"particle_steps_per_s ([0-9.e+-]+)|([0-9.e+-]+) particle-steps/s")
+COUNT = re.compile(r"particles (\d+)|np=(\d+)")
+
+
+def source_dir() -> Path:
+    """``PETSCMPM_REFKERNEL`` or ``../shared/refkernel`` next to the repository."""
+    env = os.environ.get("PETSCMPM_REFKERNEL")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "refkernel"
+
+
+def matching(shape, update, material):
+    """The kernel doing the same work as this petscmpm configuration, or None."""
+    want = {"shape": shape, "velocity_update": update, "material": material}
+    for name, k in KERNELS.items():
+        if k["match"] == want:
+            return name
+    return None
+
+
+def grid_for(name, particles):
+    """Cells per side that give the kernel about ``particles`` particles."""
+    return max(2, round(math.sqrt(particles / KERNELS[name]["particles"](1))))
+
+
+def build(name, cache=None) -> Path:
+    """Compile kernel ``name`` (once; again when its source is newer)."""
+    src = source_dir() / f"{name}.c"
+    if not src.exists():
+        raise FileNotFoundError(f"{src}: the C reference kernels are not there (set "
+                                "PETSCMPM_REFKERNEL to their directory)")
+    out_dir = Path(cache or os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) \
+        / "petscmpm-refkernel"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    exe = out_dir / name
+    if not exe.exists() or exe.stat().st_mtime < src.stat().st_mtime:
+        subprocess.run(["gcc", "-O3", "-march=native", *KERNELS[name]["flags"], "-o", str(exe),
+                        str(src), "-lm"], check=True)
+    return exe
+
+
+def run(name, ng, steps) -> tuple[int, float]:
+    """(particles, particle-steps per second over the timed steps) of one serial run."""
+    exe = build(name)
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    p = subprocess.run([str(exe), str(ng), str(steps)], capture_output=True, text=True,
+                       check=True, env=env)
+    m, c = RATE.search(p.stdout), COUNT.search(p.stdout)
+    if m is None or c is None:
+        raise RuntimeError(f"{name}: no particle count or rate in its output: {p.stdout!r}")
+    return int(next(g for g in c.groups() if g)), float(next(g for g in m.groups() if g))
