@@ -7,6 +7,10 @@ import sys
 
 
 def main(argv=None) -> int:
+    import time
+
+    t_main = time.perf_counter()
+    startup = {"interpreter": _process_age()}  # Python's own start before main()
     argv = list(sys.argv if argv is None else argv)
     from petscmpm.cmdline import check_argv
 
@@ -24,11 +28,14 @@ def main(argv=None) -> int:
     petsc4py.init([a for a in argv if a not in ("-help", "--help")])
     from petsc4py import PETSc
 
+    t_petsc = time.perf_counter()
     from petscmpm.errors import UserError
     from petscmpm.options import OptionReader
     from petscmpm.simulation import Simulation
 
-    reader = OptionReader(PETSc.Options())
+    t_imports = time.perf_counter()
+    startup.update(petsc_init=t_petsc - t_main, imports=t_imports - t_petsc)
+    reader = OptionReader(PETSc.Options(), startup=startup)
     files = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "-options_file"]
     reader.base_dir = os.path.dirname(os.path.abspath(files[-1])) if files else os.getcwd()
     try:
@@ -54,6 +61,19 @@ def main(argv=None) -> int:
     except Exception as err:  # a bug, not bad input: one line, and no rank left waiting
         return _internal_error(err, PETSc)
     return 0
+
+
+def _process_age():
+    """Seconds since this process started (Linux /proc; 0 where it is not available)."""
+    import time
+
+    try:
+        with open("/proc/self/stat") as fh:
+            ticks = int(fh.read().rsplit(")", 1)[1].split()[19])  # field 22: starttime
+        return max(0.0, time.clock_gettime(time.CLOCK_BOOTTIME) - ticks / os.sysconf(
+            "SC_CLK_TCK"))
+    except (OSError, ValueError, IndexError, AttributeError):
+        return 0.0
 
 
 def _quiet_unused(PETSc):

@@ -114,11 +114,20 @@ class OptionReader:
     used: set = field(default_factory=set)
     prefixes: set = field(default_factory=lambda: {"mpm_"})
     solver_allowed: bool = False
-    known_elsewhere: set = field(default_factory=set)  # options of plugins this run skips
+    # the options of the plugins this run skips: a set, or a function giving it (the
+    # catalog imports every plugin: 0.2 s, paid only when some option was left unread)
+    elsewhere: object = field(default_factory=set)
     # in a run of stages (petscmpm.stages): "early" stages refuse only unknown names, the
     # "last" refuses what no stage read; None: a single run
     stage_mode: str | None = None
     base_dir: str = ""  # directory of the (last) -options_file: relative paths start there
+    startup: dict = field(default_factory=dict)  # start-up phases [s] (petscmpm.__main__)
+
+    @property
+    def known_elsewhere(self) -> set:
+        if callable(self.elsewhere):
+            self.elsewhere = self.elsewhere()
+        return self.elsewhere
 
     def declare(self, *opts: Option) -> None:
         for o in opts:

@@ -58,9 +58,10 @@ class Registry:
 
     def __init__(self):
         self._tables = {}
+        found = entry_points()  # one scan of the installed packages for all four groups
         for kind in KINDS:
             table = {name: target for name, target in _builtin(kind).items()}
-            for ep in entry_points(group=f"petscmpm.{kind}"):
+            for ep in found.select(group=f"petscmpm.{kind}"):
                 table.setdefault(ep.name, ep)
             self._tables[kind] = table
 

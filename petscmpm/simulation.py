@@ -82,6 +82,17 @@ def core_options(registry):
     )
 
 
+def _catalog_names(database):
+    """A function giving every option some plugin declares (petscmpm.catalog), for the
+    check of unread options: called only if one was left."""
+    def names():
+        from petscmpm.catalog import declare_all
+        from petscmpm.options import OptionReader
+
+        return set(declare_all(OptionReader(database)).declared)
+    return names
+
+
 class Simulation:
     """Everything one run needs; two Simulations in one process do not share state."""
 
@@ -311,12 +322,11 @@ class Simulation:
         # cells they were seeded in: send them to their owners before the first P2G
         self.particles.handle_outside(self.grid, self.outside, 0, 0.0)
         self.migrated += self.particles.migrate(self.grid)
-        from petscmpm.catalog import declare_all
-        from petscmpm.options import OptionReader
-
-        reader.known_elsewhere = set(declare_all(OptionReader(reader.database)).declared)
+        reader.elsewhere = _catalog_names(reader.database)
         reader.check_left()
-        self.setup_time = wallclock.perf_counter() - t_init
+        self.setup_end = wallclock.perf_counter()
+        self.first_step_began = 0.0
+        self.setup_time = self.setup_end - t_init
 
     def _blame_case(self, err, what, h):
         """A grid or seeding error whose cause may be the case's own options (those that
@@ -422,12 +432,14 @@ class Simulation:
         self._energy_row(open_file=not self.restarted)
         loop_start = None
         t_wall0, t_sim0 = wallclock.perf_counter(), self.time
+        self.first_step_began = wallclock.time()
         last_line = t_wall0
         try:
             while self.time < self.final_time * (1 - 1e-14) and self.step_count < self.max_steps:
                 if self.step_count == self.run_start[1] + 1:  # the first step compiled the JIT
                     self.mpi.Barrier()
                     loop_start = (wallclock.perf_counter(), self.step_count)
+                    self.first_step_time = loop_start[0] - self.setup_end
                     self.timers.counting = True
                 self.case.before_step(self, self.time)
                 dt = self.stepper.next_dt(self, self.final_time - self.time)
@@ -543,6 +555,19 @@ class Simulation:
                     f"E_strain {e['strain']:.6e}  W_ext {e['external_work']:.6e}  "
                     f"E_total {e['total']:.6e}")
 
+    def _startup(self):
+        """Start-up phases [s] of rank 0 up to the end of the first step (numba loads or
+        compiles the step's kernels there): Python, PETSc init and imports (measured by
+        petscmpm.__main__; absent when the simulation is built from Python), set-up
+        (options, grid, seeding, the material's first kernels), the first step (with the
+        initial output)."""
+        out = dict(self.reader.startup)
+        out.update(setup=self.setup_time, first_step=getattr(self, "first_step_time", 0.0))
+        out["total"] = sum(out.values())
+        # when the first step began (epoch seconds): tools/startup.py times it from mpiexec
+        out["first_step_began_unix"] = self.first_step_began
+        return out
+
     def _finish(self, t0, loop_start, status, reason=None):
         """Final output, checkpoint and the summary (also after a failure)."""
         self.mpi.Barrier()
@@ -580,6 +605,7 @@ class Simulation:
             "final_time": self.time,
             "wall_time_s": wallclock.perf_counter() - t0,
             "setup_time_s": self.setup_time,
+            "startup_s": self._startup(),
             "loop_time_s": loop_time,
             "particle_steps_per_s": self.particles.global_size * loop_steps / loop_time,
             "phase_time_s": {k: self.mpi.allreduce(v, op=_max()) for k, v in
