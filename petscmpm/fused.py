@@ -222,87 +222,147 @@ def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, dt, flip
 
 
 # ---------------------------------------------------------------- per-shape wrappers
+# Four per shape, so that a run compiles only what it calls (a cold numba cache compiles
+# each in 1-4 s): P2G without and with an affine momentum part, G2P without and with
+# APIC's B_p.  Arguments: see p2g_2d and g2p_2d.
+
+
 @nb.njit(cache=True)
-def p2g_linear(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0,
-               F, stress, body, gravity, out):
+def p2g_linear(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0, F,
+               stress, body, gravity, out):
+    return p2g_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, mass, v,
+                  affine, AFFINE_NONE, vol0, F, stress, body, gravity, out)
+
+
+@nb.njit(cache=True)
+def p2g_linear_affine(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind,
+                      vol0, F, stress, body, gravity, out):
     return p2g_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, mass, v,
                   affine, affine_kind, vol0, F, stress, body, gravity, out)
 
 
 @nb.njit(cache=True)
 def g2p_linear(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
-    if B.shape[0] == x.shape[0] and x.shape[0] > 0:  # APIC
-        return g2p_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, grid,
-                      dt, flip, v, L, B, True)
     return g2p_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, grid, dt,
                   flip, v, L, B, False)
 
 
 @nb.njit(cache=True)
-def p2g_ugimp(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0,
-              F, stress, body, gravity, out):
+def g2p_linear_apic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
+    return g2p_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, grid, dt,
+                  flip, v, L, B, True)
+
+
+@nb.njit(cache=True)
+def p2g_ugimp(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0, F,
+              stress, body, gravity, out):
+    return p2g_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
+                  affine, AFFINE_NONE, vol0, F, stress, body, gravity, out)
+
+
+@nb.njit(cache=True)
+def p2g_ugimp_affine(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind,
+                     vol0, F, stress, body, gravity, out):
     return p2g_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
                   affine, affine_kind, vol0, F, stress, body, gravity, out)
 
 
 @nb.njit(cache=True)
 def g2p_ugimp(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
-    if B.shape[0] == x.shape[0] and x.shape[0] > 0:  # APIC
-        return g2p_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid,
-                      dt, flip, v, L, B, True)
     return g2p_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
                   flip, v, L, B, False)
 
 
 @nb.njit(cache=True)
-def p2g_cpgimp(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0,
-               F, stress, body, gravity, out):
+def g2p_ugimp_apic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
+    return g2p_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
+                  flip, v, L, B, True)
+
+
+@nb.njit(cache=True)
+def p2g_cpgimp(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0, F,
+               stress, body, gravity, out):
+    return p2g_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
+                  affine, AFFINE_NONE, vol0, F, stress, body, gravity, out)
+
+
+@nb.njit(cache=True)
+def p2g_cpgimp_affine(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind,
+                      vol0, F, stress, body, gravity, out):
     return p2g_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
                   affine, affine_kind, vol0, F, stress, body, gravity, out)
 
 
 @nb.njit(cache=True)
 def g2p_cpgimp(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
-    if B.shape[0] == x.shape[0] and x.shape[0] > 0:  # APIC
-        return g2p_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid,
-                      dt, flip, v, L, B, True)
     return g2p_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
                   flip, v, L, B, False)
 
 
 @nb.njit(cache=True)
-def p2g_bspline2(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind,
-                 vol0, F, stress, body, gravity, out):
+def g2p_cpgimp_apic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
+    return g2p_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
+                  flip, v, L, B, True)
+
+
+@nb.njit(cache=True)
+def p2g_bspline2(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0, F,
+                 stress, body, gravity, out):
+    return p2g_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
+                  affine, AFFINE_NONE, vol0, F, stress, body, gravity, out)
+
+
+@nb.njit(cache=True)
+def p2g_bspline2_affine(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind,
+                        vol0, F, stress, body, gravity, out):
     return p2g_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
                   affine, affine_kind, vol0, F, stress, body, gravity, out)
 
 
 @nb.njit(cache=True)
 def g2p_bspline2(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
-    if B.shape[0] == x.shape[0] and x.shape[0] > 0:  # APIC
-        return g2p_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid,
-                      dt, flip, v, L, B, True)
     return g2p_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
                   flip, v, L, B, False)
 
 
 @nb.njit(cache=True)
-def p2g_bspline3(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind,
-                 vol0, F, stress, body, gravity, out):
+def g2p_bspline2_apic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
+    return g2p_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
+                  flip, v, L, B, True)
+
+
+@nb.njit(cache=True)
+def p2g_bspline3(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0, F,
+                 stress, body, gravity, out):
+    return p2g_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
+                  affine, AFFINE_NONE, vol0, F, stress, body, gravity, out)
+
+
+@nb.njit(cache=True)
+def p2g_bspline3_affine(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind,
+                        vol0, F, stress, body, gravity, out):
     return p2g_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
                   affine, affine_kind, vol0, F, stress, body, gravity, out)
 
 
 @nb.njit(cache=True)
 def g2p_bspline3(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
-    if B.shape[0] == x.shape[0] and x.shape[0] > 0:  # APIC
-        return g2p_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid,
-                      dt, flip, v, L, B, True)
     return g2p_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
                   flip, v, L, B, False)
 
 
-KERNELS = {"linear": (p2g_linear, g2p_linear), "ugimp": (p2g_ugimp, g2p_ugimp),
-           "cpgimp": (p2g_cpgimp, g2p_cpgimp), "cpgimp_stretch": (p2g_cpgimp, g2p_cpgimp),
-           "bspline2": (p2g_bspline2, g2p_bspline2),
-           "bspline3": (p2g_bspline3, g2p_bspline3)}
+@nb.njit(cache=True)
+def g2p_bspline3_apic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
+    return g2p_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
+                  flip, v, L, B, True)
+
+
+def kernels(shape_name, affine, apic):
+    """The (P2G, G2P) pair of a tensor-product shape for a step with an affine momentum
+    part (``affine``) and APIC's B_p (``apic``), or None for other shapes."""
+    base = {"cpgimp_stretch": "cpgimp"}.get(shape_name, shape_name)
+    if base not in ("linear", "ugimp", "cpgimp", "bspline2", "bspline3"):
+        return None
+    p2g = globals()[f"p2g_{base}" + ("_affine" if affine else "")]
+    g2p = globals()[f"g2p_{base}" + ("_apic" if apic else "")]
+    return p2g, g2p

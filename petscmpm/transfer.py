@@ -250,16 +250,11 @@ def update_f_row(L, dt, F, p, dim, Fn):
         F[p, a] = Fn[a]
 
 
-@nb.njit(cache=True)
 def update_deformation_gradient(L, dt, F):
     """F^{n+1} = (I + dt L) F^n for every particle (seed eq. 11)."""
-    # the dimension as a compile-time constant lets numba unroll the row products
-    if F.shape[1] == 1:
-        _update_f(1, L, dt, F)
-    elif F.shape[1] == 4:
-        _update_f(2, L, dt, F)
-    else:
-        _update_f(3, L, dt, F)
+    # one kernel per dimension, the dimension a compile-time constant (numba unrolls the
+    # row products); only the one a run calls is compiled
+    _UPDATE_F[F.shape[1]](L, dt, F)
 
 
 @nb.njit(inline="always")
@@ -267,6 +262,24 @@ def _update_f(dim, L, dt, F):
     Fn = np.empty(dim * dim)
     for p in range(F.shape[0]):
         update_f_row(L, dt, F, p, dim, Fn)
+
+
+@nb.njit(cache=True)
+def _update_f1(L, dt, F):
+    _update_f(1, L, dt, F)
+
+
+@nb.njit(cache=True)
+def _update_f2(L, dt, F):
+    _update_f(2, L, dt, F)
+
+
+@nb.njit(cache=True)
+def _update_f3(L, dt, F):
+    _update_f(3, L, dt, F)
+
+
+_UPDATE_F = {1: _update_f1, 4: _update_f2, 9: _update_f3}  # by dim * dim (a constant)
 
 
 @nb.njit(cache=True)

@@ -17,18 +17,25 @@ from petscmpm.transfer import update_f_row
 _NONE = np.zeros((0, 1))  # no hoop pair (plane strain)
 
 
-@nb.njit(cache=True)
 def _update(L, dt, lame, F, eps, stress0, stress, ezz, szz):
     """F <- (I + dt L) F, eps += dt sym(L), sigma = sigma_0 + lambda tr(eps) I + 2 mu eps,
     in one pass; ``lame`` rows [lambda, mu] (one, or one per particle), ``stress0`` (n, dd)
     or empty.  Axisymmetric: ``ezz``, ``szz`` (n, 1) the hoop strain and stress, with
     eps_tt += dt L[:, 4] and tr(eps) including it; plane: (0, 1) arrays."""
-    # the dimension as a compile-time constant: numba unrolls the component loops (2x
-    # faster than with dim a run-time value)
-    if eps.shape[1] == 1:
-        _update_dim(1, L, dt, lame, F, eps, stress0, stress, ezz, szz)
-    else:
-        _update_dim(2, L, dt, lame, F, eps, stress0, stress, ezz, szz)
+    # a kernel per dimension, the dimension a compile-time constant: numba unrolls the
+    # component loops (2x faster than with dim a run-time value); only one is compiled
+    (_update_1d if eps.shape[1] == 1 else _update_2d)(L, dt, lame, F, eps, stress0, stress,
+                                                      ezz, szz)
+
+
+@nb.njit(cache=True)
+def _update_1d(L, dt, lame, F, eps, stress0, stress, ezz, szz):
+    _update_dim(1, L, dt, lame, F, eps, stress0, stress, ezz, szz)
+
+
+@nb.njit(cache=True)
+def _update_2d(L, dt, lame, F, eps, stress0, stress, ezz, szz):
+    _update_dim(2, L, dt, lame, F, eps, stress0, stress, ezz, szz)
 
 
 @nb.njit(inline="always")

@@ -518,9 +518,10 @@ class ExplicitStepper:
                 or self.layout.multi or self.geometry.hoop \
                 or sim.assembly.vectors != ("v",) or type(self).step is not ExplicitStepper.step:
             return None
-        from petscmpm.fused import KERNELS
+        from petscmpm import fused
 
-        return KERNELS.get(sim.shape.name)
+        return fused.kernels(sim.shape.name, self.affine_field() is not None,
+                             self.update == "apic")
 
     def start(self, sim, cache):
         """Before the first step: the IMLS corner data need L_p (seed eq. 141), taken as the
