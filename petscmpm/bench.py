@@ -93,9 +93,14 @@ def main(argv=None):
                          "(name=value) alternate --repeat times with the C kernel, the "
                          "fastest of each kept")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--memory", action="store_true",
+                    help="instead: bytes per particle of the main configurations (fields, "
+                         "and the peak resident memory's growth between two sizes)")
     a = ap.parse_args(argv)
     if a.compare:
         return compare(a)
+    if a.memory:
+        return memory(a)
     if a.scenes:
         return scenes(a)
     if a.contact:
@@ -189,6 +194,39 @@ def compare(a):
                 value = "default" if label == "default" else a.compare.partition("=")[2]
                 print(f"| {shape} | {s['particles']:.3g} | {value} | {rate:.3g} | {ph} | "
                       f"{ref} |", flush=True)
+
+
+MEMORY_CONFIGS = {
+    "linear elastic, linear": ("linear", []),
+    "linear elastic, linear, APIC": ("linear", ["-mpm_velocity_update", "apic"]),
+    "neo-Hookean, B-spline 2, APIC": ("bspline2", ["-mpm_velocity_update", "apic",
+                                                   "-mpm_material", "neo_hookean"]),
+    "Tresca, uGIMP, node anti-locking, generalized-alpha": (
+        "ugimp", ["-mpm_material", "tresca", "-mpm_tresca_su", "1e5", "-mpm_antilocking",
+                  "node", "-mpm_stepper", "genalpha"]),
+    "Mohr-Coulomb, uGIMP": ("ugimp", ["-mpm_material", "mohr_coulomb"]),
+    "linear elastic, CPDI2": ("cpdi2", []),
+}
+
+
+def memory(a):
+    """Bytes per particle on 1 rank: the registered fields (exact), and the growth of the
+    peak resident memory from the smaller to the larger ``--particles`` size divided by the
+    particles added (fields, shape cache, scratch and the grid's share at 4 particles a
+    cell), with the peak itself at the larger size."""
+    sizes = sorted(float(s) for s in a.particles.split(","))
+    lo, hi = (sizes[0], sizes[-1]) if len(sizes) > 1 else (sizes[0] / 4, sizes[0])
+    print(f"| configuration | field bytes per particle | resident bytes per particle "
+          f"({lo:.0e} → {hi:.0e}) | peak RSS at {hi:.0e} [MiB] | largest fields |")
+    print("|---|---|---|---|---|")
+    for name, (shape, extra) in MEMORY_CONFIGS.items():
+        runs = [run(block_h(n), shape, 1, 3, extra=extra) for n in (lo, hi)]
+        fields = runs[1]["particle_field_bytes"]
+        top = ", ".join(f"{k} {v}" for k, v in sorted(fields.items(), key=lambda kv: -kv[1])[:4])
+        grow = (runs[1]["peak_rss_mib_per_rank"] - runs[0]["peak_rss_mib_per_rank"]) \
+            * 2**20 / (runs[1]["particles"] - runs[0]["particles"])
+        print(f"| {name} | {sum(fields.values())} | {grow:.0f} | "
+              f"{runs[1]['peak_rss_mib_per_rank']:.0f} | {top} |", flush=True)
 
 
 def column(a):

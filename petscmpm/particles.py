@@ -69,6 +69,12 @@ class Particles:
     def global_size(self) -> int:
         return self.swarm.getSize()
 
+    def field_bytes(self):
+        """Bytes a particle's registered fields take ({name: bytes}; DMSwarm adds its own
+        rank and cell-id integers)."""
+        return {name: bs * np.dtype(dtype).itemsize for name, (bs, dtype) in
+                self.fields.items()}
+
     def has(self, name) -> bool:
         return name in self.fields
 

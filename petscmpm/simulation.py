@@ -65,6 +65,11 @@ def core_options(registry):
                "(empty = no output)"),
         Option("mpm_output_interval", "int", 0, "write output every K steps (0 = first and "
                "last step only)", minimum=0),
+        Option("mpm_output_layout", "choice", "gathered", "gathered: rank 0 writes every "
+               "particle to one STEM.h5 (meshio reads STEM.xdmf); per_rank: every rank its "
+               "own STEM_rank<k>.h5, one XDMF index of the pieces (ParaView; no rank holds "
+               "more than its particles; python -m petscmpm.convert merges them for meshio)",
+               choices=("gathered", "per_rank")),
         Option("mpm_output_fields", "string", "v,stress", "comma-separated particle fields "
                "written besides x and id"),
         Option("mpm_checkpoint", "string", "", "checkpoint file stem: STEM-<step>.h5, "
@@ -287,7 +292,13 @@ class Simulation:
             if s not in self.particles.fields:
                 raise UserError(f"option -mpm_output_fields: value {s!r} is not allowed; "
                                 f"fields of this run: {','.join(sorted(self.particles.fields))}")
-        self.writer = OutputWriter(self, stem, names) if stem else None
+        layout = get("mpm_output_layout") if stem else None
+        if layout == "per_rank":
+            from petscmpm.io.per_rank import PerRankWriter
+
+            self.writer = PerRankWriter(self, stem, names)
+        else:
+            self.writer = OutputWriter(self, stem, names) if stem else None
 
         self.time = 0.0
         self.step_count = 0
@@ -610,6 +621,7 @@ class Simulation:
             "particle_steps_per_s": self.particles.global_size * loop_steps / loop_time,
             "phase_time_s": {k: self.mpi.allreduce(v, op=_max()) for k, v in
                              self.timers.seconds.items()},
+            "particle_field_bytes": self.particles.field_bytes(),
             # the process's peak resident memory, largest over the ranks (getrusage: KiB)
             "peak_rss_mib_per_rank": self.mpi.allreduce(
                 resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, op=_max()),

@@ -66,3 +66,44 @@ def test_a_particle_outside_its_ranks_grid_stops_the_p2g_on_every_rank():
         sim.shape.evaluate(sim.grid, x, sim.cache, sim.particles)
     with pytest.raises(RuntimeError, match=f"particle id {moved_id} reaches nodes outside"):
         sim.assembly.assemble(sim.particles, sim.cache)
+
+
+def test_four_oversubscribed_ranks_give_the_one_rank_answer():
+    # Claim: the partition changes nothing but who computes: Sulsky's disks on 4 ranks (a
+    # 2 x 2 layout on this 2-core machine: oversubscribed), through the impact at the centre
+    # (t = 2 s at CFL 0.4, 117 steps: the disks have rebounded, their particles crossed both
+    # rank boundaries) end with the 1-rank particle fields to round-off (measured 1.6e-14;
+    # bound 1e-12 relative to each field's largest value, the issue's: sums over a node's
+    # particles run in another order on another layout)
+    import shutil
+    import tempfile
+
+    import h5py
+
+    tmp = COMM.bcast(tempfile.mkdtemp() if COMM.rank == 0 else None)
+    runs = {}
+    for n in (1, 4):
+        runs[n] = run_child(["mpiexec", "-n", str(n), PYTHON, "-m", "petscmpm",
+                             "-options_file", "options/colliding_disks.opts",
+                             "-mpm_final_time", "2.0", "-mpm_cfl", "0.4", "-mpm_monitor", "0",
+                             "-mpm_output", f"{tmp}/disks{n}", "-mpm_output_fields",
+                             "v,stress,F"])
+    worst, why = None, None
+    if COMM.rank == 0:
+        try:
+            fields = {}
+            for n, (rc, out, err) in runs.items():
+                assert rc == 0, (n, out[-2000:], err[-2000:])
+                with h5py.File(f"{tmp}/disks{n}.h5", "r") as f:
+                    last = f["particles"][sorted(f["particles"])[-1]]
+                    fields[n] = {k: last[k][...] for k in ("id", "points", "v", "stress", "F")}
+            assert np.array_equal(fields[1]["id"], fields[4]["id"])
+            worst = max(float(np.abs(fields[4][k] - fields[1][k]).max()
+                              / max(np.abs(fields[1][k]).max(), 1e-300))
+                        for k in ("points", "v", "stress", "F"))
+        except Exception as err:  # every rank must reach the bcast
+            why = repr(err)
+        shutil.rmtree(tmp, ignore_errors=True)
+    worst, why = COMM.bcast((worst, why))
+    PETSc.Sys.Print(f"\n4 ranks vs 1: largest relative difference {worst}")
+    assert all_true(why is None and worst <= 1e-12), why

@@ -112,3 +112,101 @@ def test_convert_writes_vtu_files_meshio_reads_back():
               if e.get("Format") == "XML"]
         ok &= all("np." not in t for t in dx)
     assert all_true(ok)
+
+
+def _per_rank_check(stem, n_ranks, n_particles, total_mass):
+    """(ok, why) for a per-rank output: one piece per rank, the XDMF index listing every
+    piece's particles of every step once (the counts the pieces hold, summing to the run's
+    particle count, the ids 0..N-1 each once), the grid pieces' mass (shared seam nodes
+    once) equal to the particles' total, and the merged series meshio reads."""
+    import meshio
+
+    from petscmpm.convert import convert, steps
+    from petscmpm.io.per_rank import pieces
+
+    files = pieces(stem)
+    if len(files) != n_ranks or os.path.isfile(stem + ".h5"):
+        return False, f"pieces {files}"
+    tree = ET.parse(stem + ".xdmf")
+    collections = [g for g in tree.iter("Grid") if g.get("CollectionType") == "Spatial"]
+    with h5py.File(files[0], "r") as f0:
+        keys = sorted(f0["particles"])
+    if len(collections) != len(keys):
+        return False, f"{len(collections)} steps indexed, {len(keys)} written"
+    for key, coll in zip(keys, collections, strict=True):
+        listed = {}
+        for g in coll.findall("Grid"):
+            topo = g.find("Topology")
+            listed[g.get("Name")] = int(topo.get("NumberOfElements"))
+        held = {}
+        ids = []
+        for k, name in enumerate(files):
+            with h5py.File(name, "r") as f:
+                n = f["particles"][key]["points"].shape[0]
+                ids.append(f["particles"][key]["id"][:])
+                if n:
+                    held[f"rank{k}"] = n
+        ids = np.sort(np.concatenate(ids))
+        if listed != held or sum(held.values()) != n_particles \
+                or not np.array_equal(ids, np.arange(n_particles)):
+            return False, f"step {key}: index {listed}, pieces {held}"
+    *_, gpts, gdata = list(steps(stem, grid=True))[-1]
+    if abs(gdata["mass"].sum() - total_mass) > 1e-12 * total_mass:
+        return False, f"grid mass {gdata['mass'].sum()} vs {total_mass}"
+    merged = convert(stem + ".xdmf", "xdmf")[0]
+    with meshio.xdmf.TimeSeriesReader(merged) as r:
+        pts, _ = r.read_points_cells()
+        t, pd, _ = r.read_data(r.num_steps - 1)
+        if r.num_steps != len(keys) or pd["position"].shape[0] != n_particles:
+            return False, f"merged series: {r.num_steps} steps, {pd['position'].shape}"
+    return True, ""
+
+
+def test_per_rank_output_lists_every_ranks_particles_once():
+    # Claim: with -mpm_output_layout per_rank each of the 2 ranks writes its own piece and
+    # no gathered file exists; the XDMF index lists each piece's particles of every step
+    # once, the counts match the summary's, the grid pieces' mass is the particles' total
+    # (partition of unity, round-off 1e-12), and convert merges the pieces into a series
+    # meshio reads
+    tmp = COMM.bcast(tempfile.mkdtemp(prefix="petscmpm-pr-") if COMM.rank == 0 else None)
+    stem = os.path.join(tmp, "vib")
+    opts = read_opts_file("mms_vibration_2d.opts")
+    opts.pop("mpm_monitor")
+    opts.update({"mpm_h": 1 / 8, "mpm_final_time": 0.002, "mpm_output": stem,
+                 "mpm_output_interval": 2, "mpm_output_layout": "per_rank"})
+    sim = run_case(opts)
+    res = None
+    if COMM.rank == 0:
+        try:
+            res = _per_rank_check(stem, 2, sim.summary["particles"], sim.material.density)
+        except Exception as err:  # every rank must reach the bcast
+            res = (False, repr(err))
+    ok, why = COMM.bcast(res)
+    assert all_true(ok), why
+
+
+def test_per_rank_output_on_3_ranks():
+    # Claim: the same on 3 ranks (a run started from here: rank 0 checks the files)
+    from mpmtest import PYTHON, run_child
+
+    tmp = COMM.bcast(tempfile.mkdtemp(prefix="petscmpm-pr3-") if COMM.rank == 0 else None)
+    stem = os.path.join(tmp, "vib")
+    summary = os.path.join(tmp, "s.json")
+    rc, out, err = run_child(["mpiexec", "-n", "3", PYTHON, "-m", "petscmpm", "-options_file",
+                              "options/mms_vibration_2d.opts", "-mpm_monitor", "0",
+                              "-mpm_h", "0.125", "-mpm_final_time", "0.002", "-mpm_output",
+                              stem, "-mpm_output_interval", "2", "-mpm_output_layout",
+                              "per_rank", "-mpm_summary", summary])
+    res = None
+    if COMM.rank == 0:
+        try:
+            import json
+
+            assert rc == 0, (out[-1500:], err[-1500:])
+            with open(summary) as fh:
+                s = json.load(fh)
+            res = _per_rank_check(stem, 3, s["particles"], 1000.0)
+        except Exception as err:  # every rank must reach the bcast
+            res = (False, repr(err))
+    ok, why = COMM.bcast(res)
+    assert all_true(ok), why

@@ -60,4 +60,7 @@ if ! "$VPY" -c "import petscmpm, numba, h5py, meshio, pytest, matplotlib" 2>/dev
   rm -f "$log"
   touch .venv/.petscmpm-installed
 fi
+# byte-code once: an environment with PYTHONDONTWRITEBYTECODE=1 would otherwise compile the
+# package's sources in every run (0.2 s of each start-up; docs/performance.md)
+"$VPY" -m compileall -q petscmpm >/dev/null || true
 echo "setup: ready ($("$VPY" -c 'import petsc4py; print("petsc4py", petsc4py.__version__)'))"

@@ -1,0 +1,261 @@
+"""Output that scales with the ranks: every rank writes its own HDF5 file, rank 0 one XDMF
+index (``-mpm_output_layout per_rank``).
+
+No rank ever holds more than its own particles and grid block (the gathered layout of
+petscmpm.io.xdmf sends everything to rank 0).  Parallel HDF5 would write one file
+collectively, but h5py from PyPI is serial and Debian's MPI build of h5py is built against
+OpenMPI, not the MPICH this code runs on; one file per rank needs neither.  Layout:
+    STEM_rank<k>.h5: /particles/<step>/{points, cells, id, <field>...}  (this rank's,
+                     sorted by id)   /grid/<step>/{mass, velocity}   /grid_mesh/{points,
+                     cells}: the rank's owned nodes plus the next rank's first layer, so
+                     that the pieces' cells tile the domain
+    STEM.xdmf, STEM_grid.xdmf: a temporal collection of spatial collections, one uniform
+                     grid per rank piece (empty pieces left out) — what ParaView reads.
+meshio's XDMF reader takes one uniform grid per step, so ``python -m petscmpm.convert``
+merges the pieces of each step (one step in memory at a time, offline) into VTU files or a
+single-file XDMF series that meshio reads.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from petscmpm.io.xdmf import _item, _pad3, xdmf_array
+
+
+def piece_name(stem, rank):
+    return f"{stem}_rank{rank:04d}.h5"
+
+
+def pieces(stem):
+    """The per-rank files of an output stem, in rank order ([] for the gathered layout)."""
+    out = []
+    while os.path.isfile(piece_name(stem, len(out))):
+        out.append(piece_name(stem, len(out)))
+    return out
+
+
+def _grid_block(grid):
+    """This rank's grid piece: the owned node ranges extended by one node upwards where
+    another rank's block follows (those nodes are in the ghosted local array), as
+    (start, end) per direction."""
+    start = np.array(grid.owned_start, dtype=np.int64)
+    end = np.minimum(np.array(grid.owned_end, dtype=np.int64) + 1,
+                     np.array(grid.nnodes, dtype=np.int64))
+    return start, end
+
+
+def _block_mesh(grid, start, end):
+    """Points and cells (quadrilaterals in 2D, vertices in 1D) of a block of nodes."""
+    if grid.dim == 1:
+        x = grid.lo[0] + grid.h * np.arange(start[0], end[0])
+        return _pad3(x[:, None]), np.arange(x.shape[0], dtype=np.int64)[:, None]
+    nx, ny = end[0] - start[0], end[1] - start[1]
+    ii, jj = np.meshgrid(np.arange(start[0], end[0]), np.arange(start[1], end[1]))
+    pts = np.zeros((nx * ny, 3))
+    pts[:, 0] = grid.lo[0] + grid.h * ii.reshape(-1)
+    pts[:, 1] = grid.lo[1] + grid.h * jj.reshape(-1)
+    i, j = np.meshgrid(np.arange(nx - 1), np.arange(ny - 1))
+    n0 = (i + j * nx).reshape(-1)
+    cells = np.stack([n0, n0 + 1, n0 + 1 + nx, n0 + nx], axis=1).astype(np.int64)
+    return pts, cells
+
+
+class PerRankWriter:
+    """The interface of io.xdmf.OutputWriter (write, mark, resume) on per-rank files."""
+
+    layout = "per_rank"
+
+    def __init__(self, sim, stem, names):
+        import h5py
+
+        self.sim = sim
+        self.stem = stem
+        self.names = list(names)
+        self.rank, self.size = sim.mpi.rank, sim.mpi.size
+        self.h5name = piece_name(stem, self.rank)
+        self.steps = []  # (step, time, particles per rank, grid nodes/cells per rank)
+        self.start, self.end = _grid_block(sim.grid)
+        self.incomplete = "running"
+        resuming = sim.continuing and os.path.isfile(self.h5name)
+        found = sim.mpi.bcast(len(pieces(stem)) if self.rank == 0 else None)
+        if resuming and found != self.size:
+            from petscmpm.errors import UserError
+
+            raise UserError(f"option -mpm_output_layout: value 'per_rank' is not allowed "
+                            f"here; the interrupted run wrote {found} pieces and this one "
+                            f"has {self.size} ranks (restart on {found}, or give a new "
+                            "-mpm_output)")
+        os.makedirs(os.path.dirname(os.path.abspath(self.h5name)), exist_ok=True)
+        if not resuming:
+            pts, cells = _block_mesh(sim.grid, self.start, self.end)
+            with h5py.File(self.h5name, "w") as f:
+                f.attrs["case"] = sim.case_name
+                f.attrs["dim"] = sim.dim
+                f.attrs["rank"], f.attrs["ranks"] = self.rank, self.size
+                gm = f.create_group("grid_mesh")
+                gm["points"], gm["cells"] = pts, cells
+            # pieces of an earlier, wider run with this stem would join the index: remove
+            if self.rank == 0:
+                k = self.size
+                while os.path.isfile(piece_name(stem, k)):
+                    os.remove(piece_name(stem, k))
+                    k += 1
+        nodes = self.end - self.start
+        ncells = int(np.prod(nodes - 1)) if sim.dim > 1 else int(nodes[0])
+        self.grid_counts = sim.mpi.gather((int(np.prod(nodes)), ncells), root=0)
+        self._set_complete()
+        sim.mpi.Barrier()
+
+    # ------------------------------------------------------------ state
+    def _set_complete(self):
+        import h5py
+
+        with h5py.File(self.h5name, "a") as f:
+            f.attrs["complete"] = int(self.incomplete is None)
+            f.attrs["status"] = "finished" if self.incomplete is None else self.incomplete
+
+    def mark(self, status, reason=None):
+        """As OutputWriter.mark, on every rank's file.  Collective."""
+        self.incomplete = None if status == "finished" else f"{status}: {reason or ''}"
+        self._set_complete()
+        if self.rank == 0 and self.steps:
+            self._write_index()
+        self.sim.mpi.Barrier()
+
+    def resume(self, step):
+        """Keep the outputs before ``step`` in every piece.  Collective."""
+        import h5py
+
+        with h5py.File(self.h5name, "a") as f:
+            kept = []
+            for group in ("particles", "grid"):
+                g = f.require_group(group)
+                for key in list(g):
+                    if int(key) >= step:
+                        del g[key]
+            for key in sorted(f["particles"]):
+                gp = f["particles"][key]
+                kept.append((int(key), float(gp.attrs["time"]), gp["points"].shape[0]))
+        counts = self.sim.mpi.gather([n for _, _, n in kept], root=0)
+        if self.rank == 0:
+            self.steps = [(s, t, [c[k] for c in counts]) for k, (s, t, _) in enumerate(kept)]
+        self.incomplete = "running"
+        self._set_complete()
+        self.sim.mpi.Barrier()
+
+    # ------------------------------------------------------------ write
+    def _grid_fields(self):
+        """Mass and velocity on this rank's block of nodes (y slowest, x fastest)."""
+        sim = self.sim
+        g = sim.map_to_grid()  # owned nodes, the bodies' fields summed
+        asm = sim.assembly
+        asm.da.globalToLocal(asm.glob, asm.loc)
+        la = asm.loc.getArray(readonly=True).reshape(-1, asm.dof)
+        la = sim.field_layout.node_sum(la)
+        del g
+        gs, gz = sim.grid.ghost_start, sim.grid.ghost_size
+        if sim.dim == 1:
+            block = la[self.start[0] - gs[0]:self.end[0] - gs[0]]
+        else:
+            cube = la.reshape(gz[1], gz[0], -1)
+            block = cube[self.start[1] - gs[1]:self.end[1] - gs[1],
+                         self.start[0] - gs[0]:self.end[0] - gs[0]].reshape(-1, la.shape[1])
+        m = block[:, 0].copy()
+        with np.errstate(invalid="ignore", divide="ignore"):
+            vel = np.where(m[:, None] > 0, block[:, 1:1 + sim.dim] / m[:, None], 0.0)
+        return m, vel
+
+    def write(self, step, time):
+        """This rank's particles and grid block at this step; rank 0 the index.
+        Collective (the counts for the index)."""
+        import h5py
+
+        sim = self.sim
+        mass, vel = self._grid_fields()
+        key = f"{step:08d}"
+        with sim.particles.access("x", "id", *self.names) as views:
+            order = np.argsort(views[1][:, 0], kind="stable")
+            with h5py.File(self.h5name, "a") as f:
+                gp = f.require_group("particles").create_group(key)
+                gp.attrs["time"] = time
+                gp["points"] = _pad3(views[0][order])
+                gp["cells"] = np.arange(order.shape[0], dtype=np.int64)[:, None]
+                gp["id"] = views[1][order, 0].astype(np.int64)
+                for name, a in zip(self.names, views[2:], strict=True):
+                    gp[name] = xdmf_array(np.asarray(a[order], dtype=float), sim.dim)
+                gg = f.require_group("grid").create_group(key)
+                gg.attrs["time"] = time
+                gg["mass"], gg["velocity"] = mass, _pad3(vel)
+        counts = sim.mpi.gather(int(order.shape[0]), root=0)
+        if self.rank == 0:
+            self.steps.append((step, time, counts))
+            self._write_index()
+        sim.mpi.Barrier()
+
+    # ------------------------------------------------------------ XDMF
+    def _write_index(self):
+        sim = self.sim
+        dim = sim.dim
+        pgrids, ggrids = [], []
+        for step, time, counts in self.steps:
+            key = f"{step:08d}"
+            parts, blocks = [], []
+            for k, n in enumerate(counts):
+                h5 = os.path.basename(piece_name(self.stem, k))
+                nn, nc = self.grid_counts[k]
+                if n:
+                    pre = f"{h5}:/particles/{key}"
+                    attrs = [_attr(f"{pre}/id", "id", (n, 1), "Int"),
+                             _attr(f"{pre}/points", "position", (n, 3))]
+                    for name in self.names:
+                        bs = sim.particles.fields[name][0]
+                        bs = 1 if bs == 1 else 3 if bs == dim else 9 if bs == dim * dim else 0
+                        if bs:
+                            attrs.append(_attr(f"{pre}/{name}", name, (n, bs)))
+                    parts.append(
+                        f'<Grid Name="rank{k}" GridType="Uniform">'
+                        f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}" '
+                        f'NodesPerElement="1">{_item(f"{pre}/cells", f"{n} 1", "Int")}'
+                        f'</Topology><Geometry GeometryType="XYZ">'
+                        f'{_item(f"{pre}/points", f"{n} 3")}</Geometry>{"".join(attrs)}'
+                        "</Grid>")
+                if dim == 2:
+                    topo = (f'<Topology TopologyType="Quadrilateral" NumberOfElements="{nc}">'
+                            f'{_item(f"{h5}:/grid_mesh/cells", f"{nc} 4", "Int")}</Topology>')
+                else:
+                    topo = (f'<Topology TopologyType="Polyvertex" NumberOfElements="{nn}" '
+                            f'NodesPerElement="1">'
+                            f'{_item(f"{h5}:/grid_mesh/cells", f"{nn} 1", "Int")}</Topology>')
+                geo = (f'<Geometry GeometryType="XYZ">'
+                       f'{_item(f"{h5}:/grid_mesh/points", f"{nn} 3")}</Geometry>')
+                blocks.append(
+                    f'<Grid Name="rank{k}" GridType="Uniform">{topo}{geo}'
+                    + _attr(f"{h5}:/grid/{key}/mass", "mass", (nn, 1))
+                    + _attr(f"{h5}:/grid/{key}/velocity", "velocity", (nn, 3)) + "</Grid>")
+            pgrids.append(f'<Grid Name="particles_{key}" GridType="Collection" '
+                          f'CollectionType="Spatial"><Time Value="{time!r}"/>'
+                          + "".join(parts) + "</Grid>")
+            ggrids.append(f'<Grid Name="grid_{key}" GridType="Collection" '
+                          f'CollectionType="Spatial"><Time Value="{time!r}"/>'
+                          + "".join(blocks) + "</Grid>")
+        note = "" if self.incomplete is None else \
+            f"<!-- incomplete output ({self.incomplete.replace('--', '- -')}) -->\n"
+        for suffix, name, grids in (("", "particles", pgrids), ("_grid", "grid", ggrids)):
+            text = ('<?xml version="1.0" ?>\n' + note + '<Xdmf Version="3.0"><Domain>\n'
+                    f'<Grid Name="{name}" GridType="Collection" CollectionType="Temporal">\n'
+                    + "\n".join(grids) + "\n</Grid>\n</Domain></Xdmf>\n")
+            tmp = self.stem + suffix + ".xdmf.tmp"
+            with open(tmp, "w") as fh:
+                fh.write(text)
+            os.replace(tmp, self.stem + suffix + ".xdmf")
+
+
+def _attr(path, name, shape, number="Float"):
+    n, bs = shape
+    kind = {1: "Scalar", 3: "Vector", 9: "Tensor"}[bs]
+    dims = f"{n}" if bs == 1 else f"{n} {bs}"
+    return (f'<Attribute Name="{name}" AttributeType="{kind}" Center="Node">'
+            f"{_item(path, dims, number)}</Attribute>")
