@@ -211,22 +211,26 @@ MEMORY_CONFIGS = {
 
 def memory(a):
     """Bytes per particle on 1 rank: the registered fields (exact), and the growth of the
-    peak resident memory from the smaller to the larger ``--particles`` size divided by the
+    resident memory at the end of the run (the stepping's) and of its peak (the set-up's
+    seeding temporaries) from the smaller to the larger ``--particles`` size divided by the
     particles added (fields, shape cache, scratch and the grid's share at 4 particles a
-    cell), with the peak itself at the larger size."""
+    cell)."""
     sizes = sorted(float(s) for s in a.particles.split(","))
     lo, hi = (sizes[0], sizes[-1]) if len(sizes) > 1 else (sizes[0] / 4, sizes[0])
     print(f"| configuration | field bytes per particle | resident bytes per particle "
-          f"({lo:.0e} → {hi:.0e}) | peak RSS at {hi:.0e} [MiB] | largest fields |")
-    print("|---|---|---|---|---|")
+          f"while stepping ({lo:.0e} → {hi:.0e}) | the same at the peak (set-up) | "
+          f"RSS / peak at {hi:.0e} [MiB] | largest fields |")
+    print("|---|---|---|---|---|---|")
     for name, (shape, extra) in MEMORY_CONFIGS.items():
         runs = [run(block_h(n), shape, 1, 3, extra=extra) for n in (lo, hi)]
         fields = runs[1]["particle_field_bytes"]
         top = ", ".join(f"{k} {v}" for k, v in sorted(fields.items(), key=lambda kv: -kv[1])[:4])
-        grow = (runs[1]["peak_rss_mib_per_rank"] - runs[0]["peak_rss_mib_per_rank"]) \
-            * 2**20 / (runs[1]["particles"] - runs[0]["particles"])
-        print(f"| {name} | {sum(fields.values())} | {grow:.0f} | "
-              f"{runs[1]['peak_rss_mib_per_rank']:.0f} | {top} |", flush=True)
+        added = runs[1]["particles"] - runs[0]["particles"]
+        grow, peak = ((runs[1][k] - runs[0][k]) * 2**20 / added
+                      for k in ("rss_mib_per_rank", "peak_rss_mib_per_rank"))
+        print(f"| {name} | {sum(fields.values())} | {grow:.0f} | {peak:.0f} | "
+              f"{runs[1]['rss_mib_per_rank']:.0f} / {runs[1]['peak_rss_mib_per_rank']:.0f} | "
+              f"{top} |", flush=True)
 
 
 def column(a):

@@ -11,6 +11,7 @@ import json
 import os
 import resource
 import time as wallclock
+from contextlib import nullcontext
 
 import numpy as np
 from petsc4py import PETSc
@@ -85,6 +86,15 @@ def core_options(registry):
                  "the material may leave, petscmpm.walls; default: the case's, else free)")
           for f in FACES],
     )
+
+
+def _resident_mib():
+    """This process's resident memory now [MiB] (Linux /proc; 0 elsewhere)."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):
+        return 0.0
 
 
 def _catalog_names(database):
@@ -409,8 +419,15 @@ class Simulation:
         particles imply now (output, diagnostics).  Collective."""
         from petscmpm.steppers.frames import evaluate_shapes
 
-        evaluate_shapes(self)  # where the particles are owned (X0 in a total frame)
         name = self.stepper.affine_field()
+        fused = self.stepper.fused_for(self) if hasattr(self.stepper, "fused_for") else ()
+        if fused:  # the fused P2G of the step: no shape cache (its memory is not needed)
+            with (self.particles.access(name) if name else nullcontext()) as affine:
+                g = self.assembly.assemble_fused(
+                    self.particles, fused[0], self.shape.param(self.grid, self.particles),
+                    affine=affine, affine_kind=self.stepper.affine_kind(self.shape))
+            return self.field_layout.node_sum(g)
+        evaluate_shapes(self)  # where the particles are owned (X0 in a total frame)
         if name is None:
             g = self.assembly.assemble(self.particles, self.cache)
         else:
@@ -625,6 +642,8 @@ class Simulation:
             # the process's peak resident memory, largest over the ranks (getrusage: KiB)
             "peak_rss_mib_per_rank": self.mpi.allreduce(
                 resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, op=_max()),
+            # and the resident memory now (the stepping's, without the set-up's transients)
+            "rss_mib_per_rank": self.mpi.allreduce(_resident_mib(), op=_max()),
             "energy": self.energies(),
             "momentum": self.momenta(),
         }

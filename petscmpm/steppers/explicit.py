@@ -295,7 +295,7 @@ class ExplicitStepper:
         self.external_work = 0.0  # this rank's share, summed in energies()
         self.started = False
         self.fused_option = reader.get("mpm_fused_kernels")
-        self.fused = None  # the shape's fused (P2G, G2P) kernels, () if none; first step
+        self.fused = None  # the shape's fused (P2G, G2P) kernels, () if none: fused_for
         self._no_b = np.zeros((0, dim * dim))
 
     def _read_update(self, reader):
@@ -405,9 +405,7 @@ class ExplicitStepper:
     def step(self, sim, dt, step, time):
         grid, parts, cache, timer = sim.grid, sim.particles, sim.cache, sim.timers
         n = parts.local_size
-        if self.fused is None:
-            self.fused = self.fused_kernels(sim) or ()
-        if self.fused:  # the plain explicit step needs no start() when it can be fused
+        if self.fused_for(sim):  # the plain explicit step needs no start() when fused
             self.started = True
             return self._fused_step(sim, dt, step, time)
         with timer("Shape"):
@@ -509,6 +507,13 @@ class ExplicitStepper:
         B = self.layout.count
         self.mask.reshape(-1, B, dim)[:] = sim.grid.bc_mask.reshape(-1, 1, dim)
         self.vbc.reshape(-1, B, dim)[:] = sim.grid.bc_velocity.reshape(-1, 1, dim)
+
+    def fused_for(self, sim):
+        """The fused (P2G, G2P) pair of this run, () when its step needs the shape cache
+        (decided once)."""
+        if self.fused is None:
+            self.fused = self.fused_kernels(sim) or ()
+        return self.fused
 
     def fused_kernels(self, sim):
         """The shape's fused (P2G, G2P) pair when this run's step can use it, else None."""
