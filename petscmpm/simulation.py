@@ -69,7 +69,8 @@ def core_options(registry):
         Option("mpm_output_layout", "choice", "gathered", "gathered: rank 0 writes every "
                "particle to one STEM.h5 (meshio reads STEM.xdmf); per_rank: every rank its "
                "own STEM_rank<k>.h5, one XDMF index of the pieces (ParaView; no rank holds "
-               "more than its particles; python -m petscmpm.convert merges them for meshio)",
+               "more than its particles; python -m petscmpm.convert merges them for meshio), "
+               "and checkpoints in pieces the same way",
                choices=("gathered", "per_rank")),
         Option("mpm_output_fields", "string", "v,stress", "comma-separated particle fields "
                "written besides x and id"),
@@ -302,7 +303,9 @@ class Simulation:
             if s not in self.particles.fields:
                 raise UserError(f"option -mpm_output_fields: value {s!r} is not allowed; "
                                 f"fields of this run: {','.join(sorted(self.particles.fields))}")
-        layout = get("mpm_output_layout") if stem else None
+        # the layout of output and checkpoints: read when either is written
+        layout = get("mpm_output_layout") if stem or get("mpm_checkpoint") else None
+        self.output_layout = layout
         if layout == "per_rank":
             from petscmpm.io.per_rank import PerRankWriter
 
@@ -678,7 +681,8 @@ class Simulation:
         from petscmpm.io import checkpoint
 
         with self.timers("Output"):
-            return checkpoint.write(self, self.checkpoint_stem)
+            return checkpoint.write(self, self.checkpoint_stem,
+                                    per_rank=self.output_layout == "per_rank")
 
     def _energy_row(self, open_file=False):
         """One row of the energy/momentum time series (collective; rank 0 writes).  A

@@ -154,3 +154,52 @@ def test_implicit_restart_is_bit_identical_without_preconditioner_reuse():
 
 def _fields_implicit(sim):
     return COMM.bcast(sim.gather_fields(["x", "stress", "F"]), root=0)
+
+
+def test_per_rank_checkpoints_restart_bit_identical_and_on_another_rank_count():
+    # Claim: with -mpm_output_layout per_rank every rank writes its own piece (no gather)
+    # and rank 0 a manifest without particles; continued from it on the same 2 ranks the
+    # run ends bit for bit where the uninterrupted one does; on 1 rank (every piece read,
+    # the particles its cells hold kept) it agrees to 1e-12 relative (another summation
+    # order); old checkpoints go with their pieces
+    import glob
+
+    import h5py
+
+    d = _dir()
+    per = {"mpm_output_layout": "per_rank"}
+    full = run_case(_opts(os.path.join(d, "a"), **per))
+    fa = _fields(full)
+    run_case(_opts(os.path.join(d, "b"), mpm_max_steps=20, **per))
+    ck = os.path.join(d, "b-20.h5")
+    cont = run_case(_opts(os.path.join(d, "c"), mpm_restart=ck, **per))
+    fc = _fields(cont)
+    same = all(np.array_equal(fa[k], fc[k]) for k in fa) and cont.step_count == 40
+    js = os.path.join(d, "one.json")
+    args = [PYTHON, "-m", "petscmpm"]
+    for k, v in _opts(os.path.join(d, "e"), mpm_restart=ck).items():
+        args += [f"-{k}", str(v)]
+    rc, so, se = run_child(args + ["-mpm_summary", js])
+    ok, why = True, ""
+    if COMM.rank == 0:
+        with h5py.File(ck) as f:
+            ok &= int(f.attrs["pieces"]) == 2 and "x" not in f["particles"]
+        pieces = sorted(glob.glob(os.path.join(d, "a-*_rank*.h5")))
+        # the full run kept checkpoints 20 and 40: two pieces each
+        ok &= [os.path.basename(p) for p in pieces] == [
+            "a-20_rank0000.h5", "a-20_rank0001.h5", "a-40_rank0000.h5", "a-40_rank0001.h5"]
+        ok &= rc == 0
+        if rc == 0:
+            with h5py.File(os.path.join(d, "e-40.h5")) as f:
+                ok &= "x" in f["particles"]  # the 1-rank continuation wrote gathered
+                order = np.argsort(f["particles"]["id"][:, 0])
+                x1 = f["particles"]["x"][...][order]
+                s1 = f["particles"]["stress"][...][order]
+            rel = max(np.abs(x1 - fa["x"]).max() / np.abs(fa["x"]).max(),
+                      np.abs(s1 - fa["stress"]).max() / np.abs(fa["stress"]).max())
+            ok &= rel < 1e-12
+            why = f"1 rank vs 2: {rel:.1e}"
+        else:
+            why = se[-1500:]
+    ok, why = COMM.bcast((ok, why))
+    assert all_true(same and ok), why

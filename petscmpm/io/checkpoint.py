@@ -8,6 +8,12 @@ renames it (a rename is atomic on POSIX), so a run killed at any moment leaves t
 previous checkpoints intact; the last two are kept.  The attribute ``complete`` is written
 last, and a file without it (or that HDF5 cannot open) is refused in one line.
 
+With ``-mpm_output_layout per_rank`` no rank gathers the particles: every rank writes its
+own ``STEM-<step>_rank<k>.h5`` (its fields in local order, atomically), and rank 0 then
+``STEM-<step>.h5`` without particles — the scalars, the stepper's and case's state and the
+attribute ``pieces`` — which is the file a restart names; it is renamed into place last, so
+a checkpoint is complete only when all its pieces are.
+
 ``-mpm_restart FILE`` continues from a checkpoint.  On the rank count that wrote it every
 rank takes back its own rows in their order, so the continued run repeats the uninterrupted
 one bit for bit; on another rank count each particle goes to the rank owning its cell
@@ -50,10 +56,18 @@ def collect(sim):
             "run": dict(getattr(sim, "run_state", {}))}
 
 
-def write(sim, stem, keep=2):
-    """Write ``STEM-<step>.h5`` atomically and drop all but the last ``keep``.  Collective."""
-    state = collect(sim)
+def piece_path(path, rank):
+    """The per-rank piece ``rank`` of checkpoint ``path`` (STEM-<step>.h5)."""
+    return f"{path[:-3]}_rank{rank:04d}.h5"
+
+
+def write(sim, stem, keep=2, per_rank=False):
+    """Write ``STEM-<step>.h5`` atomically and drop all but the last ``keep``; with
+    ``per_rank`` every rank its own piece first.  Collective."""
     path = f"{stem}-{sim.step_count}.h5"
+    if per_rank:
+        return _write_pieces(sim, stem, path, keep)
+    state = collect(sim)
     if sim.mpi.rank == 0:
         import h5py
 
@@ -76,9 +90,59 @@ def write(sim, stem, keep=2):
                 _put(sg.create_group(str(r)), s)
             f.attrs["complete"] = 1
         os.replace(tmp, path)
-        for old in _checkpoints(stem)[:-keep]:
-            os.remove(old)
+        _drop_old(stem, keep)
     sim.mpi.Barrier()
+    return path
+
+
+def _drop_old(stem, keep):
+    """Remove all but the last ``keep`` checkpoints of ``stem`` and their pieces."""
+    for old in _checkpoints(stem)[:-keep]:
+        for piece in glob.glob(glob.escape(old[:-3]) + "_rank*.h5"):
+            os.remove(piece)
+        os.remove(old)
+
+
+def _write_pieces(sim, stem, path, keep):
+    """Every rank its particle fields (no gather), then rank 0 the manifest.  Collective."""
+    import h5py
+
+    parts, mpi = sim.particles, sim.mpi
+    names = sorted(parts.fields)
+    piece = piece_path(path, mpi.rank)
+    os.makedirs(os.path.dirname(os.path.abspath(piece)), exist_ok=True)
+    with parts.access(*names) as views, h5py.File(piece + ".tmp", "w") as f:
+        f.attrs["format"] = FORMAT
+        gp = f.create_group("particles")
+        for name, a in zip(names, views if len(names) > 1 else [views], strict=True):
+            gp[name] = np.asarray(a)
+        f.attrs["complete"] = 1
+    os.replace(piece + ".tmp", piece)
+    counts = mpi.gather(parts.local_size, root=0)
+    stepper = sim.stepper.checkpoint_state() if hasattr(sim.stepper, "checkpoint_state") \
+        else {}
+    stepper_all = mpi.gather(stepper, root=0)
+    mpi.Barrier()  # every piece is in place before the manifest names them
+    if mpi.rank == 0:
+        tmp = path + ".tmp"
+        with h5py.File(tmp, "w") as f:
+            f.attrs["format"] = FORMAT
+            f.attrs["pieces"] = mpi.size
+            f.create_group("particles")["rank_counts"] = np.asarray(counts, dtype=np.int64)
+            st = f.create_group("state")
+            for key, value in (("time", sim.time), ("step", sim.step_count),
+                               ("case_name", sim.case_name), ("dim", sim.dim),
+                               ("deleted", parts.deleted), ("migrated", sim.migrated)):
+                st.attrs[key] = value
+            _put(st.create_group("case"), sim.case.state())
+            _put(st.create_group("run"), dict(getattr(sim, "run_state", {})))
+            sg = st.create_group("stepper")
+            for r, st_r in enumerate(stepper_all):
+                _put(sg.create_group(str(r)), st_r)
+            f.attrs["complete"] = 1
+        os.replace(tmp, path)
+        _drop_old(stem, keep)
+    mpi.Barrier()
     return path
 
 
@@ -127,9 +191,20 @@ def _read(path):
             raise UserError(f"option -mpm_restart: value {path!r} is not allowed; not a "
                             "complete petscmpm checkpoint (interrupted while writing?)")
         gp = f["particles"]
-        fields = {k: gp[k][...] for k in gp if k != "rank_counts"}
+        pieces = int(f.attrs.get("pieces", 0))
+        if pieces:  # per-rank: the fields stay in the pieces, read by every rank (restore)
+            missing = [p for p in (piece_path(path, r) for r in range(pieces))
+                       if not os.path.isfile(p)]
+            if missing:
+                raise UserError(f"option -mpm_restart: value {path!r} is not allowed; its "
+                                f"piece {missing[0]!r} is missing")
+            with h5py.File(piece_path(path, 0), "r") as f0:
+                fields = {k: None for k in f0["particles"]}  # names only
+        else:
+            fields = {k: gp[k][...] for k in gp if k != "rank_counts"}
         st = f["state"]
         out = {k: st.attrs[k] for k in st.attrs}
+        out["pieces"] = [piece_path(path, r) for r in range(pieces)]
         out["fields"] = fields
         out["rank_counts"] = gp["rank_counts"][...]
         out["case"] = dict(st["case"].attrs)
@@ -153,9 +228,12 @@ def restore(sim, state):
     meta = mpi.bcast(meta, root=0)
     if meta:
         raise UserError(f"option -mpm_restart: the state cannot continue this run: {meta}")
+    pieces = mpi.bcast(state.get("pieces") if mpi.rank == 0 else None, root=0)
     same_layout = False
     chunks = None
-    if mpi.rank == 0:
+    if pieces:
+        mine, same_layout = _read_share(sim, pieces)
+    elif mpi.rank == 0:
         fields = state["fields"]
         counts = np.asarray(state["rank_counts"])
         same_layout = counts.size == mpi.size
@@ -166,8 +244,9 @@ def restore(sim, state):
             owner = grid.owner_rank_of_cells(grid.cell_of(fields["x"]))
             rows = [np.flatnonzero(owner == r) for r in range(mpi.size)]
         chunks = [{k: a[r] for k, a in fields.items()} for r in rows]
-    mine = mpi.scatter(chunks, root=0)
-    same_layout = mpi.bcast(same_layout, root=0)
+    if not pieces:
+        mine = mpi.scatter(chunks, root=0)
+        same_layout = mpi.bcast(same_layout, root=0)
     n = mine["x"].shape[0]
     parts.swarm.setLocalSizes(n, max(16, n // 10))
     missing = []
@@ -195,6 +274,27 @@ def restore(sim, state):
     if hasattr(sim.stepper, "restore_checkpoint_state"):
         sim.stepper.restore_checkpoint_state(scalars["stepper"], mpi.rank, same_layout)
     return missing
+
+
+def _read_share(sim, pieces):
+    """This rank's particles from per-rank pieces: its own piece on the rank count that
+    wrote them (bit-identical continuation), else the rows of every piece whose cell it
+    owns, one piece in memory at a time.  Returns (fields, same layout)."""
+    import h5py
+
+    mpi, grid = sim.mpi, sim.grid
+    if len(pieces) == mpi.size:
+        with h5py.File(pieces[mpi.rank], "r") as f:
+            return {k: f["particles"][k][...] for k in f["particles"]}, True
+    share = {}
+    for path in pieces:
+        with h5py.File(path, "r") as f:
+            gp = f["particles"]
+            x = gp["x"][...]
+            rows = np.flatnonzero(grid.owner_rank_of_cells(grid.cell_of(x)) == mpi.rank)
+            for k in gp:
+                share.setdefault(k, []).append(gp[k][...][rows])
+    return {k: np.concatenate(v) for k, v in share.items()}, False
 
 
 def rank_share(states, key, rank, same_layout):
