@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-from petscmpm.io.xdmf import _item, _pad3, xdmf_array
+from petscmpm.io.xdmf import _item, _pad3, keep_steps_before, xdmf_array
 
 
 def piece_name(stem, rank):
@@ -127,18 +127,7 @@ class PerRankWriter:
 
     def resume(self, step):
         """Keep the outputs before ``step`` in every piece.  Collective."""
-        import h5py
-
-        with h5py.File(self.h5name, "a") as f:
-            kept = []
-            for group in ("particles", "grid"):
-                g = f.require_group(group)
-                for key in list(g):
-                    if int(key) >= step:
-                        del g[key]
-            for key in sorted(f["particles"]):
-                gp = f["particles"][key]
-                kept.append((int(key), float(gp.attrs["time"]), gp["points"].shape[0]))
+        kept = keep_steps_before(self.h5name, step)
         counts = self.sim.mpi.gather([n for _, _, n in kept], root=0)
         if self.rank == 0:
             self.steps = [(s, t, [c[k] for c in counts]) for k, (s, t, _) in enumerate(kept)]

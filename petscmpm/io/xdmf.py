@@ -64,6 +64,21 @@ def _grid_mesh(grid):
     return pts, cells
 
 
+def keep_steps_before(h5name, step):
+    """Drop the outputs at ``step`` and later from file ``h5name``; the (step, time,
+    particles) of those kept."""
+    import h5py
+
+    with h5py.File(h5name, "a") as f:
+        for group in ("particles", "grid"):
+            g = f.require_group(group)
+            for key in list(g):
+                if int(key) >= step:
+                    del g[key]
+        return [(int(key), float(f["particles"][key].attrs["time"]),
+                 f["particles"][key]["points"].shape[0]) for key in sorted(f["particles"])]
+
+
 def _item(path, dims, number="Float", precision=8):
     return (f'<DataItem Format="HDF" NumberType="{number}" Precision="{precision}" '
             f'Dimensions="{dims}">{path}</DataItem>')
@@ -118,19 +133,7 @@ class OutputWriter:
         restart step is written again), drop the later ones.  Collective."""
         sim = self.sim
         if sim.mpi.rank == 0:
-            import h5py
-
-            with h5py.File(self.h5name, "a") as f:
-                kept = []
-                for group in ("particles", "grid"):
-                    g = f.require_group(group)
-                    for key in list(g):
-                        if int(key) >= step:
-                            del g[key]
-                for key in sorted(f["particles"]):
-                    gp = f["particles"][key]
-                    kept.append((int(key), float(gp.attrs["time"]), gp["points"].shape[0]))
-            self.steps = kept
+            self.steps = keep_steps_before(self.h5name, step)
         self.incomplete = "running"
         self._set_complete()
         sim.mpi.Barrier()

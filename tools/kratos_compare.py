@@ -1,0 +1,219 @@
+"""petscmpm beside Kratos Multiphysics' MPM application on the same explicit problem.
+
+    python3 -m venv /tmp/kratos && /tmp/kratos/bin/pip install KratosMultiphysics \\
+        KratosMPMApplication numpy                                   # once; never a dependency
+    .venv/bin/python tools/kratos_compare.py --kratos-python /tmp/kratos/bin/python \\
+        --cells 50,100,200 --steps 200
+
+The problem: a unit elastic block (E = 1e7 Pa, nu = 0.3, rho = 1000 kg/m^3, plane strain)
+on rollers on all four faces, falling under gravity from rest; linear MPM (Kratos:
+MPMUpdatedLagrangian2D4N material points on an Element2D4N grid), 2 x 2 material points a
+cell, explicit USL with the forward-Euler scheme (the symplectic update petscmpm uses), the
+same fixed time step (CFL 0.5 of the P-wave speed) and number of steps, one thread each.
+Both codes report the particles' mean vertical displacement (the answer compared: Kratos
+puts its 4 points per cell at the Gauss points, petscmpm on the quarter lattice, so the two
+discretisations are alike, not identical) and the wall time of the time loop; the table
+gives particle-steps per second and their ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+E, NU, RHO, G = 1e7, 0.3, 1000.0, 9.81
+
+
+def time_step(h):
+    """CFL 0.5 of the P-wave speed (petscmpm's -mpm_cfl 0.5 without the velocity term)."""
+    lam = E * NU / ((1 + NU) * (1 - 2 * NU))
+    mu = E / (2 * (1 + NU))
+    return 0.5 * h / math.sqrt((lam + 2 * mu) / RHO)
+
+
+def _quads(n, name, element, first=1):
+    """mdpa text of an n x n quad mesh of the unit square: nodes, elements, and the face
+    node sets the grid needs."""
+    h = 1.0 / n
+    lines = ["Begin ModelPartData", "End ModelPartData", "Begin Properties 0",
+             "End Properties", "Begin Nodes"]
+    nid = {}
+    k = first
+    for j in range(n + 1):
+        for i in range(n + 1):
+            nid[i, j] = k
+            lines.append(f"{k} {i * h:.15g} {j * h:.15g} 0.0")
+            k += 1
+    lines += ["End Nodes", f"Begin Elements {element}"]
+    e = 1
+    for j in range(n):
+        for i in range(n):
+            lines.append(f"{e} 0 {nid[i, j]} {nid[i + 1, j]} {nid[i + 1, j + 1]} "
+                         f"{nid[i, j + 1]}")
+            e += 1
+    lines.append("End Elements")
+    sets = {name: (list(nid.values()), list(range(1, e)))}
+    if element == "Element2D4N":
+        sets["xfaces"] = ([nid[i, j] for (i, j) in nid if i in (0, n)], [])
+        sets["yfaces"] = ([nid[i, j] for (i, j) in nid if j in (0, n)], [])
+    for part, (nodes, elems) in sets.items():
+        lines += [f"Begin SubModelPart {part}", "Begin SubModelPartNodes",
+                  *map(str, nodes), "End SubModelPartNodes", "Begin SubModelPartElements",
+                  *map(str, elems), "End SubModelPartElements",
+                  "Begin SubModelPartConditions", "End SubModelPartConditions",
+                  "End SubModelPart"]
+    return "\n".join(lines) + "\n"
+
+
+def _roller(part, constrained):
+    return {"python_module": "assign_vector_variable_process",
+            "kratos_module": "KratosMultiphysics",
+            "Parameters": {"model_part_name": f"Background_Grid.{part}",
+                           "variable_name": "DISPLACEMENT", "constrained": constrained,
+                           "value": [0.0, 0.0, 0.0], "interval": [0.0, "End"]}}
+
+
+KRATOS_DRIVER = r'''
+import json, sys, time
+import KratosMultiphysics as KM
+import KratosMultiphysics.MPMApplication as MPM
+from KratosMultiphysics.MPMApplication.mpm_analysis import MpmAnalysis
+
+class Timed(MpmAnalysis):
+    def RunSolutionLoop(self):
+        self.t_loop = time.perf_counter()
+        super().RunSolutionLoop()
+        self.t_loop = time.perf_counter() - self.t_loop
+
+with open("ProjectParameters.json") as fh:
+    params = KM.Parameters(fh.read())
+model = KM.Model()
+sim = Timed(model, params)
+sim.Run()
+mp = model.GetModelPart("MPM_Material")
+n = 0
+uy = 0.0
+for el in mp.Elements:
+    u = el.CalculateOnIntegrationPoints(MPM.MP_DISPLACEMENT, mp.ProcessInfo)[0]
+    uy += u[1]
+    n += 1
+print("KRATOS_RESULT " + json.dumps({"particles": n, "loop_s": sim.t_loop,
+                                     "mean_uy": uy / max(n, 1)}))
+'''
+
+
+def run_kratos(python, n, steps, work):
+    h = 1.0 / n
+    dt = time_step(h)
+    with open(os.path.join(work, "block_Body.mdpa"), "w") as fh:
+        fh.write(_quads(n, "Parts_block", "MPMUpdatedLagrangian2D4N"))
+    with open(os.path.join(work, "block_Grid.mdpa"), "w") as fh:
+        fh.write(_quads(n, "Parts_grid", "Element2D4N"))
+    materials = {"properties": [{
+        "model_part_name": "Initial_MPM_Material.Parts_block", "properties_id": 1,
+        "Material": {"constitutive_law": {"name": "LinearElasticIsotropicPlaneStrain2DLaw"},
+                     "Variables": {"THICKNESS": 1.0, "PARTICLES_PER_ELEMENT": 4,
+                                   "DENSITY": RHO, "YOUNG_MODULUS": E, "POISSON_RATIO": NU},
+                     "Tables": {}}}]}
+    with open(os.path.join(work, "materials.json"), "w") as fh:
+        json.dump(materials, fh)
+    params = {
+        "problem_data": {"problem_name": "block", "parallel_type": "OpenMP",
+                         "echo_level": 0, "start_time": 0.0, "end_time": steps * dt * 0.999999},
+        "solver_settings": {
+            "solver_type": "Dynamic", "model_part_name": "MPM_Material", "domain_size": 2,
+            "echo_level": 0, "analysis_type": "linear", "time_integration_method": "explicit",
+            "scheme_type": "forward_euler", "stress_update": "usl", "compressible": False,
+            "model_import_settings": {"input_type": "mdpa", "input_filename": "block_Body"},
+            "material_import_settings": {"materials_filename": "materials.json"},
+            "time_stepping": {"time_step": dt},
+            "problem_domain_sub_model_part_list": ["Parts_block", "Parts_grid"],
+            "processes_sub_model_part_list": ["xfaces", "yfaces"],
+            "grid_model_import_settings": {"input_type": "mdpa",
+                                           "input_filename": "block_Grid"},
+            "pressure_dofs": False},
+        "processes": {
+            "constraints_process_list": [_roller("xfaces", [True, False, True]),
+                                         _roller("yfaces", [False, True, True])],
+            "loads_process_list": [],
+            "list_other_processes": [],
+            "gravity": [{"python_module": "assign_gravity_to_material_point_process",
+                         "kratos_module": "KratosMultiphysics.MPMApplication",
+                         "Parameters": {"model_part_name": "MPM_Material",
+                                        "variable_name": "MP_VOLUME_ACCELERATION",
+                                        "modulus": G, "direction": [0.0, -1.0, 0.0]}}]},
+        "output_processes": {}}
+    with open(os.path.join(work, "ProjectParameters.json"), "w") as fh:
+        json.dump(params, fh, indent=1)
+    with open(os.path.join(work, "driver.py"), "w") as fh:
+        fh.write(KRATOS_DRIVER)
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    p = subprocess.run([python, "driver.py"], cwd=work, capture_output=True, text=True,
+                       env=env)
+    for line in p.stdout.splitlines():
+        if line.startswith("KRATOS_RESULT "):
+            return json.loads(line.split(" ", 1)[1])
+    raise SystemExit(f"Kratos run failed (n = {n}):\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}")
+
+
+def run_petscmpm(n, steps, work):
+    h = 1.0 / n
+    summ = os.path.join(work, "s.json")
+    out = os.path.join(work, "p")
+    cmd = [os.path.join(ROOT, ".venv", "bin", "python"), "-m", "petscmpm", "-mpm_case",
+           "elastic_block", "-mpm_dim", "2", "-mpm_material", "linear_elastic",
+           "-mpm_ppc", "2", "-mpm_shape", "linear", "-mpm_h", repr(h),
+           "-block_velocity", "0", "-mpm_gravity", f"0,{-G}", "-mpm_dt", repr(time_step(h)),
+           "-mpm_max_steps", str(steps), "-mpm_final_time", "1e9", "-mpm_E", repr(E),
+           "-mpm_nu", repr(NU), "-mpm_density", repr(RHO), "-mpm_summary", summ,
+           "-mpm_output", out, "-mpm_output_fields", "v"]
+    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    if p.returncode:
+        raise SystemExit(p.stdout + p.stderr)
+    import h5py
+    import numpy as np
+
+    with open(summ) as fh:
+        s = json.load(fh)
+    with h5py.File(out + ".h5", "r") as f:
+        last = f["particles"][sorted(f["particles"])[-1]]
+        # the block fills the unit square: the particles' initial mean height is 1/2
+        uy = float(np.mean(last["points"][:, 1])) - 0.5
+    # the loop time over every step (Kratos' is the whole solution loop too)
+    per_step = s["loop_time_s"] / max(1, s["steps"] - 1)
+    return {"particles": s["particles"], "loop_s": per_step * s["steps"], "mean_uy": uy}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--kratos-python", default="/tmp/kratos/bin/python")
+    ap.add_argument("--cells", default="50,100")
+    ap.add_argument("--steps", type=int, default=200)
+    a = ap.parse_args(argv)
+    print("| cells | particles | steps | Kratos [s] | petscmpm [s] | Kratos particle-steps/s | "
+          "petscmpm particle-steps/s | speed-up | mean u_y Kratos | mean u_y petscmpm | "
+          "relative difference |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for n in (int(c) for c in a.cells.split(",")):
+        with tempfile.TemporaryDirectory() as work:
+            t0 = time.perf_counter()
+            k = run_kratos(a.kratos_python, n, a.steps, work)
+            k.setdefault("wall", time.perf_counter() - t0)
+            p = run_petscmpm(n, a.steps, work)
+        rk = k["particles"] * a.steps / k["loop_s"]
+        rp = p["particles"] * a.steps / p["loop_s"]
+        diff = abs(k["mean_uy"] - p["mean_uy"]) / max(abs(p["mean_uy"]), 1e-300)
+        print(f"| {n} x {n} | {p['particles']} | {a.steps} | {k['loop_s']:.3f} | "
+              f"{p['loop_s']:.3f} | {rk:.3g} | {rp:.3g} | {rp / rk:.1f} | "
+              f"{k['mean_uy']:.6e} | {p['mean_uy']:.6e} | {diff:.1e} |", flush=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
