@@ -97,6 +97,9 @@ def main(argv=None):
                     help="instead: bytes per particle of the main configurations (fields, "
                          "and the peak resident memory's growth between two sizes)")
     a = ap.parse_args(argv)
+    if a.compare and "=" not in a.compare:
+        ap.error(f"--compare: value {a.compare!r} is not allowed; give an option as "
+                 "name=value (e.g. mpm_fused_kernels=false)")
     if a.compare:
         return compare(a)
     if a.memory:
