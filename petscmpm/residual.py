@@ -119,6 +119,9 @@ class ResidualAssembly:
         """``assemble`` (both blocks, the committed stress) with the fused P2G ``kernel`` of
         a tensor-product shape (petscmpm.fused), which evaluates the weights itself.
         Collective."""
+        if self.dof != 7 or self.dim != 2:  # the fused kernels write [m, m v, f_int, f_ext]
+            raise ValueError(f"assemble_fused: a 2D layout of 7 values a node is needed, "
+                             f"this assembly has {self.dof} in {self.dim}D")
         la = self._begin()
         names = ["x", "mass", "v", "vol0", "F", "stress"]
         if particles.has("body_force"):
