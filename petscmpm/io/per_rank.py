@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-from petscmpm.io.xdmf import _item, _pad3, keep_steps_before, xdmf_array
+from petscmpm.io.xdmf import _item, _pad3, keep_steps_before, write_indexes, xdmf_array
 
 
 def piece_name(stem, rank):
@@ -230,16 +230,7 @@ class PerRankWriter:
             ggrids.append(f'<Grid Name="grid_{key}" GridType="Collection" '
                           f'CollectionType="Spatial"><Time Value="{time!r}"/>'
                           + "".join(blocks) + "</Grid>")
-        note = "" if self.incomplete is None else \
-            f"<!-- incomplete output ({self.incomplete.replace('--', '- -')}) -->\n"
-        for suffix, name, grids in (("", "particles", pgrids), ("_grid", "grid", ggrids)):
-            text = ('<?xml version="1.0" ?>\n' + note + '<Xdmf Version="3.0"><Domain>\n'
-                    f'<Grid Name="{name}" GridType="Collection" CollectionType="Temporal">\n'
-                    + "\n".join(grids) + "\n</Grid>\n</Domain></Xdmf>\n")
-            tmp = self.stem + suffix + ".xdmf.tmp"
-            with open(tmp, "w") as fh:
-                fh.write(text)
-            os.replace(tmp, self.stem + suffix + ".xdmf")
+        write_indexes(self.stem, self.incomplete, pgrids, ggrids)
 
 
 def _attr(path, name, shape, number="Float"):

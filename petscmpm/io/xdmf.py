@@ -79,6 +79,21 @@ def keep_steps_before(h5name, step):
                  f["particles"][key]["points"].shape[0]) for key in sorted(f["particles"])]
 
 
+def write_indexes(stem, incomplete, pgrids, ggrids):
+    """STEM.xdmf and STEM_grid.xdmf, each a temporal collection of the given grids, written
+    atomically; an ``incomplete`` run's reason as a comment at the top."""
+    note = "" if incomplete is None else \
+        f"<!-- incomplete output ({incomplete.replace('--', '- -')}) -->\n"
+    for suffix, name, grids in (("", "particles", pgrids), ("_grid", "grid", ggrids)):
+        text = ('<?xml version="1.0" ?>\n' + note + '<Xdmf Version="3.0"><Domain>\n'
+                f'<Grid Name="{name}" GridType="Collection" CollectionType="Temporal">\n'
+                + "\n".join(grids) + "\n</Grid>\n</Domain></Xdmf>\n")
+        tmp = stem + suffix + ".xdmf.tmp"
+        with open(tmp, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, stem + suffix + ".xdmf")
+
+
 def _item(path, dims, number="Float", precision=8):
     return (f'<DataItem Format="HDF" NumberType="{number}" Precision="{precision}" '
             f'Dimensions="{dims}">{path}</DataItem>')
@@ -227,13 +242,4 @@ class OutputWriter:
                       + self._attr(f"{h5}:/grid/{key}/velocity", "velocity", (nn, 3), "Node"))
             ggrids.append(f'<Grid Name="grid_{key}" GridType="Uniform"><Time Value="{time!r}"/>'
                           f"{gtopo}{ggeom}{gattrs}</Grid>")
-        note = "" if self.incomplete is None else \
-            f"<!-- incomplete output ({self.incomplete.replace('--', '- -')}) -->\n"
-        for suffix, name, grids in (("", "particles", pgrids), ("_grid", "grid", ggrids)):
-            text = ('<?xml version="1.0" ?>\n' + note + '<Xdmf Version="3.0"><Domain>\n'
-                    f'<Grid Name="{name}" GridType="Collection" CollectionType="Temporal">\n'
-                    + "\n".join(grids) + "\n</Grid>\n</Domain></Xdmf>\n")
-            tmp = self.stem + suffix + ".xdmf.tmp"
-            with open(tmp, "w") as fh:
-                fh.write(text)
-            os.replace(tmp, self.stem + suffix + ".xdmf")
+        write_indexes(self.stem, self.incomplete, pgrids, ggrids)
