@@ -306,7 +306,7 @@ class Simulation:
         # the layout of output and checkpoints: read when either is written
         layout = get("mpm_output_layout") if stem or get("mpm_checkpoint") else None
         self.output_layout = layout
-        if layout == "per_rank":
+        if stem and layout == "per_rank":
             from petscmpm.io.per_rank import PerRankWriter
 
             self.writer = PerRankWriter(self, stem, names)
