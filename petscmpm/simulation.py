@@ -11,7 +11,6 @@ import json
 import os
 import resource
 import time as wallclock
-from contextlib import nullcontext
 
 import numpy as np
 from petsc4py import PETSc
@@ -423,12 +422,9 @@ class Simulation:
         from petscmpm.steppers.frames import evaluate_shapes
 
         name = self.stepper.affine_field()
-        fused = self.stepper.fused_for(self) if hasattr(self.stepper, "fused_for") else ()
-        if fused:  # the fused P2G of the step: no shape cache (its memory is not needed)
-            with (self.particles.access(name) if name else nullcontext()) as affine:
-                g = self.assembly.assemble_fused(
-                    self.particles, fused[0], self.shape.param(self.grid, self.particles),
-                    affine=affine, affine_kind=self.stepper.affine_kind(self.shape))
+        if hasattr(self.stepper, "fused_for") and self.stepper.fused_for(self):
+            # the step's fused P2G: no shape cache (its memory is not needed)
+            g = self.stepper.fused_p2g(self, self.shape.param(self.grid, self.particles))
             return self.field_layout.node_sum(g)
         evaluate_shapes(self)  # where the particles are owned (X0 in a total frame)
         if name is None:

@@ -463,14 +463,11 @@ class ExplicitStepper:
         the weights are evaluated inside P2G and again inside G2P, which also forms L and
         checks the speeds."""
         grid, parts, timer = sim.grid, sim.particles, sim.timers
-        p2g, g2p = self.fused
+        g2p = self.fused[1]
         with timer("Shape"):
             param = sim.shape.param(grid, parts)  # cpGIMP: half-widths from F (else fixed)
-        affine_name = self.affine_field()
-        with timer("P2G"), (parts.access(affine_name) if affine_name else nullcontext()) \
-                as affine:
-            g = sim.assembly.assemble_fused(parts, p2g, param, affine=affine,
-                                            affine_kind=self.affine_kind(sim.shape))
+        with timer("P2G"):
+            g = self.fused_p2g(sim, param)
         loc = self._grid_step(sim, g, dt, time)
         L = self.L.get(parts.local_size)
         with timer("G2P"), parts.access("x", "v") as (x, v), \
@@ -482,6 +479,15 @@ class ExplicitStepper:
             with parts.access("stress") as stress:
                 bad_stress = first_nonfinite(stress)
         self._check(sim, dt, step, time, bad, vmax, imax, bad_stress)
+
+    def fused_p2g(self, sim, param):
+        """The fused P2G (both blocks, the affine part of this update) with the shape's
+        parameter ``param``: the owned grid array.  Collective."""
+        name = self.affine_field()
+        with (sim.particles.access(name) if name else nullcontext()) as affine:
+            return sim.assembly.assemble_fused(sim.particles, self.fused[0], param,
+                                               affine=affine,
+                                               affine_kind=self.affine_kind(sim.shape))
 
     def _grid_step(self, sim, g, dt, time):
         """Residual, grid update and couplings on the P2G array ``g``; the ghosted local
