@@ -115,42 +115,34 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
                 out[i, 0] += wgt * mp
                 out[i, 1] += wgt * mp * v0
                 out[i, 2] += wgt * mp * v1
-                out[i, 3] -= vol * (s00 * g0 + s01 * g1)  # f_int = -V sigma . grad w
-                out[i, 4] -= vol * (s10 * g0 + s11 * g1)
-                out[i, 5] += wgt * mp * b0
-                out[i, 6] += wgt * mp * b1
-        if affine_kind == AFFINE_NONE:
-            continue
-        # the affine part of the momentum, node by node after the rest (each node's sum
-        # sees the same additions in the same order as transfer.p2g's)
-        for b in range(npd):
-            wy = wk[1, b]
-            dy = dwk[1, b]
-            for a in range(npd):
-                if not (inside or (0 <= bx + a <= ncell[0] and 0 <= by + b <= ncell[1])):
-                    continue
-                i = node0 + a + b * gx
-                wgt = wk[0, a] * wy
+                # the affine part of the momentum (a node's sum sees the same additions in
+                # the same order as in transfer.p2g)
                 if affine_kind == AFFINE_APIC_GRADIENT:
-                    g0 = dwk[0, a] * wy * inv_h
-                    g1 = wk[0, a] * dy * inv_h
                     out[i, 1] += mp * (affine[p, 0] * g0 + affine[p, 1] * g1)
                     out[i, 2] += mp * (affine[p, 2] * g0 + affine[p, 3] * g1)
-                else:
+                elif affine_kind != AFFINE_NONE:
                     r0 = lo[0] + h * (bx + a) - x0
                     r1 = lo[1] + h * (by + b) - x1
                     out[i, 1] += wgt * mp * (c00 * r0 + c01 * r1)
                     out[i, 2] += wgt * mp * (c10 * r0 + c11 * r1)
+                out[i, 3] -= vol * (s00 * g0 + s01 * g1)  # f_int = -V sigma . grad w
+                out[i, 4] -= vol * (s10 * g0 + s11 * g1)
+                out[i, 5] += wgt * mp * b0
+                out[i, 6] += wgt * mp * b1
     return -1
 
 
 @nb.njit(inline="always")
 def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B,
-           with_b):
+           with_b, elastic, lame, F, eps, stress0, stress):
     """transfer.apic_b (``with_b``, a compile-time constant: 1.2x faster than a run-time
     flag), transfer.g2p_blend with L and explicit.speed_check in one pass, the weights
-    evaluated on the way.  ``grid`` (nodes, >= 4): [v^{n+1}, a, ...].  Returns (first
-    non-finite particle or -1, max |v_p|, its particle)."""
+    evaluated on the way.  ``grid`` (nodes, >= 4): [v^{n+1}, a, ...].  With ``elastic``
+    (compile-time) L stays in registers and the plane-strain linear-elastic update of
+    materials.linear_elastic (F, strain, stress; the same operations in the same order)
+    and the stress's finiteness check follow in the same pass.  Returns (first non-finite
+    particle or -1, max |v_p|, its particle, first particle with a non-finite stress or
+    -1)."""
     n = x.shape[0]
     inv_h = 1.0 / h
     shared = param.shape[0] != n or n == 1
@@ -158,8 +150,10 @@ def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, dt, flip
     dwk = np.empty((2, npd))
     gx = gsize[0]
     bad = -1
+    bad_stress = -1
     vmax = 0.0
     imax = 0
+    pre = elastic and stress0.shape[0] == n and n > 0
     for p in range(n):
         bx, by, inside = _weights(w1d, npd, fold, x, p, lo, inv_h, ncell, param, shared,
                                   wk, dwk)
@@ -201,10 +195,47 @@ def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, dt, flip
             B[p, 1] = b01
             B[p, 2] = b10
             B[p, 3] = b11
-        L[p, 0] = l00
-        L[p, 1] = l01
-        L[p, 2] = l10
-        L[p, 3] = l11
+        if elastic:
+            # F <- (I + dt L) F (transfer.update_f_row), eps += dt sym(L), sigma = sigma_0 +
+            # lambda tr(eps) I + 2 mu eps (materials.linear_elastic, plane strain)
+            q = 0 if lame.shape[0] == 1 else p
+            lam = lame[q, 0]
+            mu = lame[q, 1]
+            f00, f01, f10, f11 = F[p, 0], F[p, 1], F[p, 2], F[p, 3]
+            F[p, 0] = f00 + dt * l00 * f00 + dt * l01 * f10
+            F[p, 1] = f01 + dt * l00 * f01 + dt * l01 * f11
+            F[p, 2] = f10 + dt * l10 * f00 + dt * l11 * f10
+            F[p, 3] = f11 + dt * l10 * f01 + dt * l11 * f11
+            e00 = eps[p, 0] + 0.5 * dt * (l00 + l00)
+            e01 = eps[p, 1] + 0.5 * dt * (l01 + l10)
+            e10 = eps[p, 2] + 0.5 * dt * (l10 + l01)
+            e11 = eps[p, 3] + 0.5 * dt * (l11 + l11)
+            eps[p, 0] = e00
+            eps[p, 1] = e01
+            eps[p, 2] = e10
+            eps[p, 3] = e11
+            tr = e00 + e11
+            s00 = 2.0 * mu * e00 + lam * tr
+            s01 = 2.0 * mu * e01
+            s10 = 2.0 * mu * e10
+            s11 = 2.0 * mu * e11 + lam * tr
+            if pre:
+                s00 += stress0[p, 0]
+                s01 += stress0[p, 1]
+                s10 += stress0[p, 2]
+                s11 += stress0[p, 3]
+            stress[p, 0] = s00
+            stress[p, 1] = s01
+            stress[p, 2] = s10
+            stress[p, 3] = s11
+            if bad_stress < 0 and not (np.isfinite(s00) and np.isfinite(s01)
+                                       and np.isfinite(s10) and np.isfinite(s11)):
+                bad_stress = p
+        else:
+            L[p, 0] = l00
+            L[p, 1] = l01
+            L[p, 2] = l10
+            L[p, 3] = l11
         # v <- flip (v + dt S a) + (1 - flip) S v^{n+1};  x <- x + dt S v^{n+1} (seed eq. 14)
         v[p, 0] = flip * (v[p, 0] + dt * sa0) + (1.0 - flip) * sv0
         x[p, 0] = x0 + dt * sv0
@@ -218,7 +249,7 @@ def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, dt, flip
         if s > vmax:
             vmax = s
             imax = p
-    return bad, np.sqrt(vmax), imax
+    return bad, np.sqrt(vmax), imax, bad_stress
 
 
 # ---------------------------------------------------------------- per-shape wrappers
@@ -244,13 +275,20 @@ def p2g_linear_affine(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, af
 @nb.njit(cache=True)
 def g2p_linear(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
     return g2p_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, False)
+                  flip, v, L, B, False, False, B, B, B, B, B)[:3]
+
+
+@nb.njit(cache=True)
+def g2p_linear_elastic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, lame, F, eps,
+                       stress0, stress):
+    return g2p_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, grid, dt,
+                  flip, v, F, F, False, True, lame, F, eps, stress0, stress)
 
 
 @nb.njit(cache=True)
 def g2p_linear_apic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
     return g2p_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, True)
+                  flip, v, L, B, True, False, B, B, B, B, B)[:3]
 
 
 @nb.njit(cache=True)
@@ -270,13 +308,20 @@ def p2g_ugimp_affine(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, aff
 @nb.njit(cache=True)
 def g2p_ugimp(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
     return g2p_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, False)
+                  flip, v, L, B, False, False, B, B, B, B, B)[:3]
+
+
+@nb.njit(cache=True)
+def g2p_ugimp_elastic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, lame, F, eps,
+                      stress0, stress):
+    return g2p_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
+                  flip, v, F, F, False, True, lame, F, eps, stress0, stress)
 
 
 @nb.njit(cache=True)
 def g2p_ugimp_apic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
     return g2p_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, True)
+                  flip, v, L, B, True, False, B, B, B, B, B)[:3]
 
 
 @nb.njit(cache=True)
@@ -296,13 +341,20 @@ def p2g_cpgimp_affine(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, af
 @nb.njit(cache=True)
 def g2p_cpgimp(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
     return g2p_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, False)
+                  flip, v, L, B, False, False, B, B, B, B, B)[:3]
+
+
+@nb.njit(cache=True)
+def g2p_cpgimp_elastic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, lame, F, eps,
+                       stress0, stress):
+    return g2p_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
+                  flip, v, F, F, False, True, lame, F, eps, stress0, stress)
 
 
 @nb.njit(cache=True)
 def g2p_cpgimp_apic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
     return g2p_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, True)
+                  flip, v, L, B, True, False, B, B, B, B, B)[:3]
 
 
 @nb.njit(cache=True)
@@ -322,13 +374,20 @@ def p2g_bspline2_affine(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, 
 @nb.njit(cache=True)
 def g2p_bspline2(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
     return g2p_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, False)
+                  flip, v, L, B, False, False, B, B, B, B, B)[:3]
+
+
+@nb.njit(cache=True)
+def g2p_bspline2_elastic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, lame, F, eps,
+                         stress0, stress):
+    return g2p_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
+                  flip, v, F, F, False, True, lame, F, eps, stress0, stress)
 
 
 @nb.njit(cache=True)
 def g2p_bspline2_apic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
     return g2p_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, True)
+                  flip, v, L, B, True, False, B, B, B, B, B)[:3]
 
 
 @nb.njit(cache=True)
@@ -348,21 +407,29 @@ def p2g_bspline3_affine(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, 
 @nb.njit(cache=True)
 def g2p_bspline3(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
     return g2p_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, False)
+                  flip, v, L, B, False, False, B, B, B, B, B)[:3]
+
+
+@nb.njit(cache=True)
+def g2p_bspline3_elastic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, lame, F, eps,
+                         stress0, stress):
+    return g2p_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
+                  flip, v, F, F, False, True, lame, F, eps, stress0, stress)
 
 
 @nb.njit(cache=True)
 def g2p_bspline3_apic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
     return g2p_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, True)
+                  flip, v, L, B, True, False, B, B, B, B, B)[:3]
 
 
-def kernels(shape_name, affine, apic):
+def kernels(shape_name, affine, apic, elastic=False):
     """The (P2G, G2P) pair of a tensor-product shape for a step with an affine momentum
-    part (``affine``) and APIC's B_p (``apic``), or None for other shapes."""
+    part (``affine``) and APIC's B_p (``apic``), or None for other shapes; ``elastic``:
+    the G2P that also does the plane-strain linear-elastic update (not with ``apic``)."""
     base = {"cpgimp_stretch": "cpgimp"}.get(shape_name, shape_name)
     if base not in ("linear", "ugimp", "cpgimp", "bspline2", "bspline3"):
         return None
     p2g = globals()[f"p2g_{base}" + ("_affine" if affine else "")]
-    g2p = globals()[f"g2p_{base}" + ("_apic" if apic else "")]
+    g2p = globals()[f"g2p_{base}" + ("_apic" if apic else "_elastic" if elastic else "")]
     return p2g, g2p

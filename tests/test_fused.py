@@ -58,3 +58,15 @@ def test_fused_kernels_are_not_used_where_the_step_needs_the_cache():
     # Claim: anti-locking (reads the cache in the material pass) keeps the cached path
     sim = run_case({**DISKS, "mpm_max_steps": 2, "mpm_antilocking": "cell"})
     assert all_true(not sim.stepper.fused)
+
+
+def test_fused_g2p_updates_linear_elasticity_only_where_it_can():
+    # Claim: a plane-strain linear-elastic run (the disks) takes the G2P that also updates
+    # F, strain and stress (its fields are the cached path's: the cases above); APIC and
+    # the Tresca clay keep the separate material pass
+    plain = run_case({**DISKS, "mpm_max_steps": 2})
+    apic = run_case({**DISKS, "mpm_max_steps": 2, "mpm_velocity_update": "apic"})
+    tresca = run_case({**DISKS, "mpm_max_steps": 2, "mpm_material": "tresca"})
+    assert all_true(plain.stepper.fused_elastic is not None
+                    and apic.stepper.fused_elastic is None and apic.stepper.fused
+                    and tresca.stepper.fused_elastic is None and tresca.stepper.fused)

@@ -125,6 +125,47 @@ def test_tresca_tension_cutoff_caps_the_mean_stress_and_keeps_the_deviator():
     assert all_true(err < 1e-9 and err_t < 1e-9)
 
 
+def _principal_shear(stress, szz):
+    """(sigma_1 - sigma_3)/2 over the in-plane principal stresses and sigma_zz, per particle."""
+    m = 0.5 * (stress[:, 0] + stress[:, 3])
+    r = np.hypot(0.5 * (stress[:, 0] - stress[:, 3]), stress[:, 1])
+    hi = np.maximum(m + r, szz[:, 0])
+    lo = np.minimum(m - r, szz[:, 0])
+    return 0.5 * (hi - lo)
+
+
+@pytest.mark.parametrize("surface", ["plane", "principal"])
+def test_tresca_dilating_clay_keeps_sigma_zz_on_the_surface_only_with_principal(surface):
+    # Claim: under plane-strain dilation with no tension (T = 0) plus shear, D = diag(d + s,
+    # d - s), the mean stress is pinned at 0 and the volume grows freely, so the seed's
+    # in-plane return leaves sigma_zz behind the in-plane mean by G tr(D) t (here G 0.1 =
+    # 38 s_u): the principal shear stress (sigma_1 - sigma_3)/2 reaches ~20 s_u, asserted
+    # > 10 s_u (the cause of the landslide debris's energy gain, docs/sainte_monique.md).  With
+    # -mpm_tresca_surface principal it stays at s_u (1e-9 relative, round-off of 200
+    # returns) with the mean still 0, and pure shear alone gives the same path as the plane
+    # surface (sigma_zz is the intermediate principal stress there: 1e-12).
+    sim = make_sim({**BOX, "mpm_tresca_tension": 0.0, "mpm_tresca_surface": surface})
+    n = sim.particles.local_size
+    L = np.zeros((n, 4))
+    L[:, 0], L[:, 3] = 5e-4 + 0.5e-2, 5e-4 - 0.5e-2  # tr(D) t = 0.1 over 200 steps of 1
+    for _ in range(200):
+        sim.material.update(sim.particles, L, 1.0)
+    with sim.particles.access("stress", "stress_zz") as (s, z):
+        tau = _principal_shear(s, z) if n else np.zeros(0)
+        mean = (s[:, 0] + s[:, 3] + z[:, 0]) / 3.0 if n else np.zeros(0)
+    tmax = COMM.allreduce(float(tau.max(initial=0.0)) / SU, op=_max())
+    mmax = COMM.allreduce(float(np.abs(mean).max(initial=0.0)) / SU, op=_max())
+    gam, tau_shear = _pure_shear({"mpm_tresca_surface": surface}, 1.0, 400, 4 * SU / G)
+    err = COMM.allreduce(float(np.abs(tau_shear - np.minimum(G * gam, SU)).max() / SU),
+                         op=_max())
+    PETSc.Sys.Print(f"\n{surface}: (s1 - s3)/2 = {tmax:.4f} su after dilation 0.1, |mean| "
+                    f"{mmax:.1e} su; pure shear error {err:.1e}")
+    if surface == "plane":
+        assert all_true(tmax > 10.0)
+    else:
+        assert all_true(abs(tmax - 1.0) < 1e-9 and mmax < 1e-9 and err < 1e-12)
+
+
 def test_tresca_mpm_run_yields_and_is_the_same_on_1_and_2_ranks():
     # Claim: the 2D vibration at A = 0.1 with a weak Tresca clay (su = 1e5 Pa, E = 1e7 Pa)
     # yields (plastic shear strain > 0 somewhere) and the particle fields agree to 1e-12

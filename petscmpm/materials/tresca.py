@@ -63,6 +63,10 @@ OPTIONS = (
     Option("mpm_tresca_tension", "real", float("inf"), "Tresca: tension cut-off T [Pa] on "
            "the mean total stress (s_xx + s_yy + s_zz)/3 <= T, by an isotropic shift after "
            "the return (inf = none; 0 = no tension)"),
+    Option("mpm_tresca_surface", "choice", "plane", "Tresca: the yield surface of plane "
+           "strain: 'plane' = the seed's in-plane tau <= s_u (sigma_zz elastic), "
+           "'principal' = (sigma_1 - sigma_3)/2 <= s_u over the three principal stresses "
+           "with sigma_zz (axisymmetric runs always use it)", choices=("plane", "principal")),
     Option("mpm_tresca_band_thickness", "real", 0.0, "Tresca: shear-band thickness t [m] "
            "of the softening regularisation: on a grid with h > t, xi_95 is scaled by t/h so "
            "that the strength is lost over the same slip xi_95 t across one band of cells "
@@ -168,23 +172,25 @@ def _update(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate, tension):
 
 
 @nb.njit(cache=True)
-def _update_axisymmetric(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate, tension):
-    """``_update`` of an axisymmetric run: L[:, 4] is the hoop rate D_tt = v_r / r, the
-    hoop stress szz = sigma_tt takes part in the return, which is the full Tresca surface
-    (sigma_1 - sigma_3)/2 <= s_u over the three principal stresses: the Mohr-Coulomb
-    principal return with phi = psi = 0 (planes, edges; petscmpm.materials.mohr_coulomb),
-    with the softening at the step's start xi (first order in dt, as Mohr-Coulomb's)."""
+def _update_principal(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate, tension):
+    """``_update`` on the full Tresca surface (sigma_1 - sigma_3)/2 <= s_u over the three
+    principal stresses, the out-of-plane stress szz taking part in the return: the
+    Mohr-Coulomb principal return with phi = psi = 0 (planes, edges;
+    petscmpm.materials.mohr_coulomb), with the softening at the step's start xi (first
+    order in dt, as Mohr-Coulomb's).  Plane strain: D_zz = 0; axisymmetric (L has a
+    fifth column): L[:, 4] is the hoop rate D_tt = v_r / r and szz = sigma_tt."""
     Fn = np.empty(4)
     out = np.empty(4)
     M = np.empty((4, 4))
     for p in range(stress.shape[0]):
         lam, mu, su_ref, beta, rate_ref, inv_st, xi95 = _parameters(lame, prm, p)
         update_f_row(L, dt, F, p, 2, Fn)
-        d00, d11, dzz = L[p, 0], L[p, 3], L[p, 4]
+        d00, d11 = L[p, 0], L[p, 3]
+        dzz = L[p, 4] if L.shape[1] > 4 else 0.0
         d01 = 0.5 * (L[p, 1] + L[p, 2])
         w = 0.5 * (L[p, 1] - L[p, 2])
         tr = d00 + d11 + dzz
-        m = tr / 3.0  # eq. 66 with the hoop rate
+        m = tr / 3.0  # eq. 66 (with the hoop rate if axisymmetric)
         e00, e11, ezz = d00 - m, d11 - m, dzz - m
         gdot = math.sqrt(2.0 * (e00 * e00 + e11 * e11 + ezz * ezz + 2.0 * d01 * d01))
         rate[p, 0] = gdot
@@ -236,6 +242,7 @@ class Tresca(PlanePlastic):
         self.xi95 = get("mpm_tresca_xi95") if self.sensitivity > 1.0 else 1.0
         self.band = get("mpm_tresca_band_thickness") if self.sensitivity > 1.0 else 0.0
         self.tension = get("mpm_tresca_tension")
+        self.principal = get("mpm_tresca_surface") == "principal"
         self.band_factor = 1.0  # t/h on a coarser grid (adopt_grid)
         self.beta_max = self.beta
 
@@ -300,7 +307,7 @@ class Tresca(PlanePlastic):
         with particles.access("F", "stress", "stress_zz", "plastic_shear_strain",
                               "shear_strain_rate") as (F, s, szz, xi, rate), \
                 self.lame(particles) as lame, self.parameters(particles) as prm:
-            kernel = _update_axisymmetric if L.shape[1] > 4 else _update
+            kernel = _update_principal if L.shape[1] > 4 or self.principal else _update
             kernel(L, dt, lame, prm, self.rate_modulus, F, s, szz, xi, rate, self.tension)
 
     def implicit_error(self):
@@ -313,16 +320,16 @@ class Tresca(PlanePlastic):
                     "-mpm_stepper implicit (its return has no cut-off); leave it unset")
         return None
 
-    @staticmethod
-    def trial_kernel(*args):
-        _trial_implicit(*args)
+    def trial_kernel(self, *args):
+        (_trial_implicit_principal if self.principal else _trial_implicit)(*args)
 
     def describe(self) -> dict:
         d = super().describe()
         d.update({"su_ref": self.su_ref, "beta": self.beta, "rate_ref": self.rate_ref,
                   "rate_modulus": self.rate_modulus, "sensitivity": self.sensitivity,
                   "xi95": self.xi95, "band_thickness": self.band,
-                  "xi95_effective": self.xi95 * self.band_factor})
+                  "xi95_effective": self.xi95 * self.band_factor,
+                  "surface": "principal" if self.principal else "plane"})
         return d
 
 
@@ -371,3 +378,37 @@ def _trial_implicit(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, xi, tangen
             tangent[p, 3 * 4 + j] = dm - dsd
             tangent[p, 1 * 4 + j] = dc
             tangent[p, 2 * 4 + j] = dc
+
+
+@nb.njit(cache=True)
+def _trial_implicit_principal(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, xi, tangent):
+    """``_trial_implicit`` on the principal surface: the small-strain trial (xx, yy, zz, xy),
+    the Mohr-Coulomb principal return with c = s_u(xi^n) (the step's lagged softening, as
+    Mohr-Coulomb's), phi = psi = 0, and its consistent tangent M C_H."""
+    out = np.empty(4)
+    M = np.empty((4, 4))
+    CH = np.zeros((4, 4))  # d trial (xx, yy, zz, xy) / d H (00, 01, 10, 11)
+    for p in range(H.shape[0]):
+        q = row(lame, p)
+        lam, mu = lame[q, 0], lame[q, 1]
+        q = row(prm, p)
+        tr = H[p, 0] + H[p, 3]
+        a = stress_n[p, 0] + lam * tr + 2.0 * mu * H[p, 0]
+        b = stress_n[p, 3] + lam * tr + 2.0 * mu * H[p, 3]
+        z = szz_n[p, 0] + lam * tr
+        c = stress_n[p, 1] + mu * (H[p, 1] + H[p, 2])
+        su = prm[q, 0] * _softening(xi_n[p, 0], prm[q, 3], prm[q, 4])[0]
+        _, dxi = mc_return(a, b, z, c, lam, mu, su, 0.0, 1.0, 0.0, np.inf, out, M)
+        stress[p, 0], stress[p, 3], szz[p, 0] = out[0], out[1], out[2]
+        stress[p, 1] = stress[p, 2] = out[3]
+        xi[p, 0] = xi_n[p, 0] + dxi
+        CH[0, 0], CH[0, 3] = lam + 2.0 * mu, lam
+        CH[1, 0], CH[1, 3] = lam, lam + 2.0 * mu
+        CH[2, 0], CH[2, 3] = lam, lam
+        CH[3, 1], CH[3, 2] = mu, mu
+        for rr, comp in ((0, 0), (1, 3), (2, 3), (3, 1)):  # sigma_00, 01, 10, 11
+            for j in range(4):
+                v = 0.0
+                for k in range(4):
+                    v += M[comp, k] * CH[k, j]
+                tangent[p, rr * 4 + j] = v

@@ -230,6 +230,18 @@ class Scratch:
         return self._a[:n]
 
 
+def _plane_linear_elastic(material):
+    """The run's one plane-strain linear-elastic material (a scene's single body's), which
+    the fused G2P can update in its own pass, or None."""
+    from petscmpm.materials.linear_elastic import LinearElastic
+
+    mats = list(material) if hasattr(material, "materials") else [material]
+    if len(mats) == 1 and type(mats[0]) is LinearElastic and not mats[0].hoop \
+            and mats[0].dim == 2:
+        return mats[0]
+    return None
+
+
 # ------------------------------------------------------------------- stepper
 class ExplicitStepper:
     """Symplectic-Euler explicit MPM with a choice of order and velocity update."""
@@ -296,6 +308,7 @@ class ExplicitStepper:
         self.started = False
         self.fused_option = reader.get("mpm_fused_kernels")
         self.fused = None  # the shape's fused (P2G, G2P) kernels, () if none: fused_for
+        self.fused_elastic = None  # the linear-elastic material the fused G2P updates
         self._no_b = np.zeros((0, dim * dim))
 
     def _read_update(self, reader):
@@ -469,6 +482,16 @@ class ExplicitStepper:
         with timer("P2G"):
             g = self.fused_p2g(sim, param)
         loc = self._grid_step(sim, g, dt, time)
+        if self.fused_elastic is not None:  # G2P with the material update in one pass
+            mat = self.fused_elastic
+            with timer("G2P"), parts.access("x", "v", "F", "strain", "stress") as (
+                    x, v, F, eps, stress), mat.lame(parts) as lame, \
+                    mat.stress0(parts) as s0:
+                bad, vmax, imax, bad_stress = g2p(
+                    x, grid.lo, grid.h, grid.ncells_array, grid.ghost_start, grid.ghost_size,
+                    param, loc, dt, self.flip, v, lame, F, eps, s0, stress)
+            self._check(sim, dt, step, time, bad, vmax, imax, bad_stress)
+            return
         L = self.L.get(parts.local_size)
         with timer("G2P"), parts.access("x", "v") as (x, v), \
                 (parts.access("B") if self.update == "apic" else nullcontext(self._no_b)) as B:
@@ -531,8 +554,10 @@ class ExplicitStepper:
             return None
         from petscmpm import fused
 
+        self.fused_elastic = _plane_linear_elastic(sim.material) \
+            if self.update != "apic" else None
         return fused.kernels(sim.shape.name, self.affine_field() is not None,
-                             self.update == "apic")
+                             self.update == "apic", self.fused_elastic is not None)
 
     def start(self, sim, cache):
         """Before the first step: the IMLS corner data need L_p (seed eq. 141), taken as the
