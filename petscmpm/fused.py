@@ -127,8 +127,9 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
                     out[i, 2] += wgt * mp * (c10 * r0 + c11 * r1)
                 out[i, 3] -= vol * (s00 * g0 + s01 * g1)  # f_int = -V sigma . grad w
                 out[i, 4] -= vol * (s10 * g0 + s11 * g1)
-                out[i, 5] += wgt * mp * b0
-                out[i, 6] += wgt * mp * b1
+                if has_body:  # else f_ext = m_i g on the grid (transfer.p2g)
+                    out[i, 5] += wgt * mp * b0
+                    out[i, 6] += wgt * mp * b1
     return -1
 
 

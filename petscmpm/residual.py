@@ -112,7 +112,7 @@ class ResidualAssembly:
                                  fv.get("body_force", self.no_body), self.gravity,
                                  fv.get("r0", self.no_hoop), fv.get("stress_zz", self.no_hoop),
                                  mode, la)
-        return self._finish(particles, stray, mode)
+        return self._finish(particles, stray, mode, "body_force" in fv)
 
     def assemble_fused(self, particles, kernel, param, affine=None,
                        affine_kind=transfer.AFFINE_GIVEN):
@@ -135,22 +135,29 @@ class ResidualAssembly:
                            transfer.AFFINE_NONE if affine is None else affine_kind,
                            fv["vol0"], fv["F"], fv["stress"],
                            fv.get("body_force", self.no_body), self.gravity, la)
-        return self._finish(particles, stray, transfer.MASS_MOMENTUM | transfer.FORCES)
+        return self._finish(particles, stray, transfer.MASS_MOMENTUM | transfer.FORCES,
+                            "body_force" in fv)
 
     def _begin(self):
         """The zeroed ghosted local array a P2G accumulates into."""
         self.loc.zeroEntries()
         return self.loc.getArray().reshape(-1, self.dof)
 
-    def _finish(self, particles, stray, mode):
-        """Check for a stray particle, sum the ghosted contributions into the owned nodes
-        and add the nodal loads; the owned array."""
+    def _finish(self, particles, stray, mode, has_body):
+        """Check for a stray particle, sum the ghosted contributions into the owned nodes,
+        form f_ext = m_i g without body forces (the P2G kernels then leave it: the same sum
+        sum_p w_ip m_p g with two fewer values a node and particle) and add the nodal
+        loads; the owned array."""
         stray_id = particles.flagged_id(stray)
         if stray_id >= 0:
             raise RuntimeError(f"P2G: particle id {stray_id} reaches nodes outside its rank's "
                                "ghosted grid (it was not migrated to the rank owning its cell)")
         self.glob.zeroEntries()
         self.da.localToGlobal(self.loc, self.glob, addv=PETSc.InsertMode.ADD_VALUES)
+        if mode & transfer.FORCES and mode & transfer.MASS_MOMENTUM and not has_body:
+            o = self.o_fext
+            ga = self.glob.getArray().reshape(-1, self.dof)
+            np.multiply(ga[:, 0:1], self.gravity, out=ga[:, o:o + self.dim])
         if self.nodal_load is not None and mode & transfer.FORCES:
             o = self.o_fext
             ga = self.glob.getArray().reshape(-1, self.dof)

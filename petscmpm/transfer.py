@@ -62,7 +62,9 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
     ``vecs`` (n, k*dim): particle vectors mapped mass-weighted (velocity first); ``affine``
     (n, dim*dim): C_p or B_p of the affine correction added to the first vector, of kind
     ``affine_kind`` (AFFINE_*);
-    ``body`` (n, dim) or (0, dim); ``mode`` bits MASS_MOMENTUM and FORCES select the blocks.
+    ``body`` (n, dim) or (0, dim): without body forces and with the mass block f_ext is
+    left to the caller (m_i g from the nodal mass, ``residual.ResidualAssembly``); ``mode``
+    bits MASS_MOMENTUM and FORCES select the blocks.
     Axisymmetric runs (petscmpm.axisymmetry) pass the initial radii ``r0`` (n, 1) and the
     hoop stresses ``szz`` (n, 1): V_p = V_p^0 det F r_p / R_p and f^int_r,i -= V_p
     sigma_tt w_ip / rbar_p, rbar_p = sum_i w_ip r_i; plane runs pass (0, 1) arrays.
@@ -74,6 +76,7 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
     dim = gravity.shape[0]
     nvec = vecs.shape[1] // dim
     has_body = body.shape[0] == n
+    ext = has_body or not mode & MASS_MOMENTUM  # f_ext = sum_p w_ip m_p (g + b_p) here
     hoop = r0.shape[0] == n and n > 0
     o_fi = 1 + nvec * dim
     o_fe = o_fi + dim
@@ -130,7 +133,8 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
                     for b in range(dim):
                         s += stress[p, a * dim + b] * gw[p, k, b]
                     out[i, o_fi + a] -= vol * s
-                    out[i, o_fe + a] += wk * mp * ba[a]
+                    if ext:  # else f_ext = m_i g from the nodal mass (residual.py)
+                        out[i, o_fe + a] += wk * mp * ba[a]
                 if hoop:
                     out[i, o_fi] -= hoop_force * wk
     return -1
