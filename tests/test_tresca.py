@@ -251,3 +251,40 @@ def test_water_content_gives_the_seeds_strengths(a, b, w, su):
     sim = run_case(o)
     mat = next(iter(sim.material))
     assert all_true(abs(mat.su_ref / su - 1) < 5e-4), mat.su_ref
+
+
+@pytest.mark.parametrize("szz0", [0.0, -3.0e3], ids=["zz-intermediate", "zz-minor"])
+def test_implicit_principal_tresca_tangent_is_the_derivative_of_its_return(szz0):
+    # Claim: the implicit trial on the principal surface returns onto (s1 - s3)/2 = s_u
+    # and its tangent d sigma / d H is the derivative of that return: central differences
+    # (step 1e-9 of strains ~1e-3: truncation ~1e-12, round-off of kPa stresses over the
+    # step ~1e-10 of G; measured 4e-10 to 8e-10) agree to 1e-8 relative to G, with sigma_zz the intermediate principal stress (the in-plane case) and
+    # the minor one (the return acts out of the plane).  Perfect plasticity (S_t = 1).
+    from petscmpm.materials import tresca
+
+    lam, mu = E * NU / ((1 + NU) * (1 - 2 * NU)), G
+    lame = np.array([[lam, mu]])
+    prm = np.array([[SU, 0.0, 1.0, 1.0, 1.0]])
+    s_n = np.array([[1.0e3, 0.2e3, 0.2e3, -0.5e3]])
+    szz_n = np.array([[szz0]])
+    xi_n = np.zeros((1, 1))
+    H = np.array([[2.0e-3, 0.7e-3, 0.3e-3, -1.5e-3]])
+
+    def trial(Hp):
+        out = np.zeros((1, 4))
+        z, x, t = np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 16))
+        tresca._trial_implicit_principal(Hp, lame, prm, s_n, szz_n, xi_n, out, z, x, t)
+        return out[0], z[0, 0], t[0].reshape(4, 4)
+
+    s, z, tang = trial(H)
+    m, r = 0.5 * (s[0] + s[3]), np.hypot(0.5 * (s[0] - s[3]), s[1])
+    tau = 0.5 * (max(m + r, z) - min(m - r, z))
+    worst = 0.0
+    for j in range(4):
+        d = np.zeros_like(H)
+        d[0, j] = 1e-9
+        fd = (trial(H + d)[0] - trial(H - d)[0]) / 2e-9
+        worst = max(worst, float(np.abs(fd - tang[:, j]).max() / G))
+    PETSc.Sys.Print(f"\nprincipal tangent ({szz0:g}): (s1 - s3)/2 = {tau / SU:.12f} su, "
+                    f"|tangent - FD| / G = {worst:.1e}")
+    assert all_true(abs(tau / SU - 1) < 1e-12 and worst < 1e-8)
