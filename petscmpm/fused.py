@@ -433,4 +433,11 @@ def kernels(shape_name, affine, apic, elastic=False):
         return None
     p2g = globals()[f"p2g_{base}" + ("_affine" if affine else "")]
     g2p = globals()[f"g2p_{base}" + ("_apic" if apic else "_elastic" if elastic else "")]
+    if base == "linear":  # the weights in registers (petscmpm.fused_linear)
+        from petscmpm import fused_linear
+
+        if not affine:
+            p2g = fused_linear.p2g_linear
+        if not apic:
+            g2p = fused_linear.g2p_linear_elastic if elastic else fused_linear.g2p_linear
     return p2g, g2p

@@ -90,10 +90,11 @@ def _landslide(sim):
 def test_without_the_erosion_the_undrained_slope_stays_put(stage1):
     # Claim (issue 16): the switch to the undrained Tresca clay (total stress: the pore
     # pressure added) keeps the slope in place: over 5 s of explicit dynamics without the
-    # toe erosion no particle moves more than 1 cm.  Measured: 0.52 mm (1 rank).
+    # toe erosion no particle moves more than 1 cm.  Measured: 0.52 mm (2 ranks).
     _, state = stage1
     sim = _stage2(state, {"scene_excavation": None, "mpm_final_time": 6.0})
     d = _landslide(sim)["max_displacement_m"]
+    PETSc.Sys.Print(f"\nno erosion: max displacement {d * 1e3:.2f} mm over 5 s")
     assert all_true(d < 0.01 and sim.time == pytest.approx(6.0)), d
 
 
@@ -126,11 +127,13 @@ def reference(stage1, tmp_path_factory):
 
 def test_the_erosion_triggers_a_retrogressive_failure_of_the_sensitive_clay(reference):
     # Claim (issue 16): with the reference clay the toe erosion triggers a failure that
-    # retrogresses at least 3 slope heights (50.1 m) inland of the crest.  Measured (1
-    # rank): onset about 6 s after the cut, then about 3 m/s: 53.5 m at 21 s after the cut,
-    # 99.5 m (the whole plateau of the reduced scene) by 40 s; the moving mass at 3.8-4.5
-    # m/s (the seed: about 4 m/s).
+    # retrogresses at least 3 slope heights (50.1 m) inland of the crest.  Measured (2
+    # ranks, the principal Tresca surface of the stage file): 93.5 m at 21 s after the cut,
+    # 99.5 m (the whole plateau of the reduced scene) by 40 s; peak moving-mass speed 5.2
+    # m/s (the seed: about 4 m/s; asserted 3-8).  The in-plane surface gave 53.5 m at 21 s.
     ls, _ = reference
+    PETSc.Sys.Print(f"\nreference: retrogression {ls['retrogression_m']:.1f} m, peak "
+                    f"{ls['peak_velocity']:.2f} m/s at 21 s after the cut")
     assert all_true(ls["retrogression_m"] >= 3 * H_SLOPE
                     and 3.0 < ls["peak_velocity"] < 8.0), ls
 
@@ -138,25 +141,28 @@ def test_the_erosion_triggers_a_retrogressive_failure_of_the_sensitive_clay(refe
 def test_a_stiff_clay_does_not_fail_retrogressively(stage1):
     # Claim (issue 16): the same erosion in a clay that does not soften (S_t = 1) gives no
     # retrogressive failure: the retrogression stays below half a slope height (8.35 m)
-    # over the same 21 s.  Measured (1 rank): see docs/sainte_monique.md.
+    # over the same 21 s.  Measured (2 ranks): 0.0 m.
     _, state = stage1
     sim = _stage2(state, {"mpm_final_time": 22.0, "body_clay_tresca_sensitivity": 1,
                           "body_clay_tresca_xi95": None,
                           "body_clay_tresca_band_thickness": None})
     ls = _landslide(sim)
+    PETSc.Sys.Print(f"\nS_t = 1: retrogression {ls['retrogression_m']:.2f} m")
     assert all_true(ls["retrogression_m"] < 0.5 * H_SLOPE), ls
 
 
 def test_the_strain_rate_effect_shortens_the_runout(stage1, reference):
     # Claim (issue 16): beta = 0.17 gives less run-out than beta = 0.  On the reduced scene
     # the debris of both reaches the far wall (102.5 m beyond the toe) about 19 s after the
-    # erosion, so the run-outs are compared 11 s after it: measured (1 rank) 25.4 m with
-    # beta = 0.17 against 44.8 m without the rate effect.
+    # erosion, so the run-outs are compared 11 s after it: measured (2 ranks) 52.0 m with
+    # beta = 0.17 against 79.9 m without the rate effect (asserted < 0.8x).
     _, state = stage1
     sim = _stage2(state, {"mpm_final_time": 12.0, "body_clay_tresca_beta": 0,
                           "body_clay_tresca_rate_ref": None})
     slow = _history_at(reference[1], 12.0)
     fast = _landslide(sim)["runout_m"]
+    PETSc.Sys.Print(f"\nrun-out 11 s after the cut: beta = 0.17 {slow['runout']:.1f} m, "
+                    f"beta = 0 {fast:.1f} m")
     assert all_true(slow["runout"] < 0.8 * fast), (slow, fast)
 
 
@@ -164,7 +170,8 @@ def test_one_and_two_ranks_agree_on_the_retrogression(stage1, reference):
     # Claim (issue 16): the run on 1 rank gives the retrogression of the run on 2 ranks to
     # the grid spacing.  The kernels are rank-independent to round-off, but the softening
     # failure amplifies round-off differences (the ghost sums add in another order), so
-    # the particle fields only agree; compared 9 s after the erosion (onset plus 3 s).
+    # the particle fields only agree; compared 9 s after the erosion (onset plus 3 s):
+    # measured 26.5 m on both.
     ls1 = None
     collect()  # every rank, before rank 0 runs alone
     if COMM.rank == 0:
@@ -177,5 +184,7 @@ def test_one_and_two_ranks_agree_on_the_retrogression(stage1, reference):
     ls1 = COMM.bcast(ls1)
     assert all_true(isinstance(ls1, dict)), ls1
     two = _history_at(reference[1], 10.0)
+    PETSc.Sys.Print(f"\nretrogression 9 s after the cut: 1 rank {ls1['retrogression_m']:.1f}"
+                    f" m, 2 ranks {two['retrogression']:.1f} m")
     assert all_true(abs(ls1["retrogression_m"] - two["retrogression"]) <= 2.0
                     and ls1["retrogression_m"] > 5.0), (ls1, two)

@@ -1,0 +1,188 @@
+"""Fused explicit kernels of the linear hat (2D), with the four weights in registers.
+
+``petscmpm.fused`` evaluates any tensor-product shape into small per-particle scratch
+arrays; for the linear hat (Sulsky et al. 1994; two nodes a direction, every stencil on the
+grid: ``shapes.linear.linear_1d`` clamps the base cell) the weights are four numbers and the
+kernels below keep them in locals, with the stencil's node loop written out.  They do the
+operations of ``fused.p2g_2d`` / ``fused.g2p_2d`` in the same order (bit-identical fields,
+tests/test_fused.py); P2G without an affine momentum part, G2P without APIC's B_p.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(inline="always")
+def _base(xr, ncell):
+    """linear_1d's cell: floor(x/h) clamped to [0, ncell - 1], and xi = x/h - base."""
+    base = int(math.floor(xr))
+    if base < 0:
+        base = 0
+    elif base > ncell - 1:
+        base = ncell - 1
+    return base, xr - base
+
+
+@nb.njit(inline="always")
+def _p2g_node(out, i, wgt, g0, g1, mp, v0, v1, vol, s00, s01, s10, s11, has_body, b0, b1):
+    out[i, 0] += wgt * mp
+    out[i, 1] += wgt * mp * v0
+    out[i, 2] += wgt * mp * v1
+    out[i, 3] -= vol * (s00 * g0 + s01 * g1)  # f_int = -V sigma . grad w
+    out[i, 4] -= vol * (s10 * g0 + s11 * g1)
+    if has_body:  # else f_ext = m_i g on the grid (transfer.p2g)
+        out[i, 5] += wgt * mp * b0
+        out[i, 6] += wgt * mp * b1
+
+
+@nb.njit(cache=True)
+def p2g_linear(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0, F,
+               stress, body, gravity, out):
+    """fused.p2g_linear: P2G of [m, m v, f_int, f_ext] with the linear hats.  Returns the
+    first stray particle or -1."""
+    n = x.shape[0]
+    nloc = out.shape[0]
+    inv_h = 1.0 / h
+    has_body = body.shape[0] == n
+    gx = gsize[0]
+    for p in range(n):
+        bx, xi = _base((x[p, 0] - lo[0]) * inv_h, ncell[0])
+        by, eta = _base((x[p, 1] - lo[1]) * inv_h, ncell[1])
+        node0 = (bx - gstart[0]) + (by - gstart[1]) * gx
+        if node0 < 0 or node0 + 1 + gx >= nloc:
+            return p
+        wx0, wx1 = 1.0 - xi, xi
+        wy0, wy1 = 1.0 - eta, eta
+        mp = mass[p, 0]
+        v0 = v[p, 0]
+        v1 = v[p, 1]
+        s00 = stress[p, 0]
+        s01 = stress[p, 1]
+        s10 = stress[p, 2]
+        s11 = stress[p, 3]
+        vol = vol0[p, 0] * (F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2])  # V_p = det F_p V_p^0
+        b0 = gravity[0] + (body[p, 0] if has_body else 0.0)
+        b1 = gravity[1] + (body[p, 1] if has_body else 0.0)
+        # nodes (a, b) in fused.p2g_2d's order; dN/dxi = -1, +1
+        _p2g_node(out, node0, wx0 * wy0, -1.0 * wy0 * inv_h, wx0 * -1.0 * inv_h, mp, v0, v1,
+                  vol, s00, s01, s10, s11, has_body, b0, b1)
+        _p2g_node(out, node0 + 1, wx1 * wy0, 1.0 * wy0 * inv_h, wx1 * -1.0 * inv_h, mp, v0,
+                  v1, vol, s00, s01, s10, s11, has_body, b0, b1)
+        _p2g_node(out, node0 + gx, wx0 * wy1, -1.0 * wy1 * inv_h, wx0 * 1.0 * inv_h, mp, v0,
+                  v1, vol, s00, s01, s10, s11, has_body, b0, b1)
+        _p2g_node(out, node0 + 1 + gx, wx1 * wy1, 1.0 * wy1 * inv_h, wx1 * 1.0 * inv_h, mp,
+                  v0, v1, vol, s00, s01, s10, s11, has_body, b0, b1)
+    return -1
+
+
+@nb.njit(inline="always")
+def _gather(grid, i, wgt, g0, g1, acc):
+    """acc += [w v0, w a0, w v1, w a1, v0 g0, v0 g1, v1 g0, v1 g1] of node i (the order of
+    fused.g2p_2d's sums)."""
+    u0 = grid[i, 0]
+    u1 = grid[i, 1]
+    return (acc[0] + wgt * u0, acc[1] + wgt * grid[i, 2], acc[2] + wgt * u1,
+            acc[3] + wgt * grid[i, 3], acc[4] + u0 * g0, acc[5] + u0 * g1, acc[6] + u1 * g0,
+            acc[7] + u1 * g1)
+
+
+@nb.njit(inline="always")
+def _g2p_linear(x, lo, h, ncell, gstart, gsize, grid, dt, flip, v, L, elastic, lame, F,
+                eps, stress0, stress):
+    n = x.shape[0]
+    inv_h = 1.0 / h
+    gx = gsize[0]
+    bad = -1
+    bad_stress = -1
+    vmax = 0.0
+    imax = 0
+    pre = elastic and stress0.shape[0] == n and n > 0
+    for p in range(n):
+        x0 = x[p, 0]
+        x1 = x[p, 1]
+        bx, xi = _base((x0 - lo[0]) * inv_h, ncell[0])
+        by, eta = _base((x1 - lo[1]) * inv_h, ncell[1])
+        node0 = (bx - gstart[0]) + (by - gstart[1]) * gx
+        wx0, wx1 = 1.0 - xi, xi
+        wy0, wy1 = 1.0 - eta, eta
+        acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        acc = _gather(grid, node0, wx0 * wy0, -1.0 * wy0 * inv_h, wx0 * -1.0 * inv_h, acc)
+        acc = _gather(grid, node0 + 1, wx1 * wy0, 1.0 * wy0 * inv_h, wx1 * -1.0 * inv_h, acc)
+        acc = _gather(grid, node0 + gx, wx0 * wy1, -1.0 * wy1 * inv_h, wx0 * 1.0 * inv_h, acc)
+        acc = _gather(grid, node0 + 1 + gx, wx1 * wy1, 1.0 * wy1 * inv_h, wx1 * 1.0 * inv_h,
+                      acc)
+        sv0, sa0, sv1, sa1, l00, l01, l10, l11 = acc
+        if elastic:
+            # F <- (I + dt L) F, eps += dt sym(L), sigma = sigma_0 + lambda tr(eps) I +
+            # 2 mu eps (materials.linear_elastic, plane strain; as fused.g2p_2d)
+            q = 0 if lame.shape[0] == 1 else p
+            lam = lame[q, 0]
+            mu = lame[q, 1]
+            f00, f01, f10, f11 = F[p, 0], F[p, 1], F[p, 2], F[p, 3]
+            F[p, 0] = f00 + dt * l00 * f00 + dt * l01 * f10
+            F[p, 1] = f01 + dt * l00 * f01 + dt * l01 * f11
+            F[p, 2] = f10 + dt * l10 * f00 + dt * l11 * f10
+            F[p, 3] = f11 + dt * l10 * f01 + dt * l11 * f11
+            e00 = eps[p, 0] + 0.5 * dt * (l00 + l00)
+            e01 = eps[p, 1] + 0.5 * dt * (l01 + l10)
+            e10 = eps[p, 2] + 0.5 * dt * (l10 + l01)
+            e11 = eps[p, 3] + 0.5 * dt * (l11 + l11)
+            eps[p, 0] = e00
+            eps[p, 1] = e01
+            eps[p, 2] = e10
+            eps[p, 3] = e11
+            tr = e00 + e11
+            s00 = 2.0 * mu * e00 + lam * tr
+            s01 = 2.0 * mu * e01
+            s10 = 2.0 * mu * e10
+            s11 = 2.0 * mu * e11 + lam * tr
+            if pre:
+                s00 += stress0[p, 0]
+                s01 += stress0[p, 1]
+                s10 += stress0[p, 2]
+                s11 += stress0[p, 3]
+            stress[p, 0] = s00
+            stress[p, 1] = s01
+            stress[p, 2] = s10
+            stress[p, 3] = s11
+            if bad_stress < 0 and not (np.isfinite(s00) and np.isfinite(s01)
+                                       and np.isfinite(s10) and np.isfinite(s11)):
+                bad_stress = p
+        else:
+            L[p, 0] = l00
+            L[p, 1] = l01
+            L[p, 2] = l10
+            L[p, 3] = l11
+        # v <- flip (v + dt S a) + (1 - flip) S v^{n+1};  x <- x + dt S v^{n+1} (seed eq. 14)
+        v[p, 0] = flip * (v[p, 0] + dt * sa0) + (1.0 - flip) * sv0
+        x[p, 0] = x0 + dt * sv0
+        v[p, 1] = flip * (v[p, 1] + dt * sa1) + (1.0 - flip) * sv1
+        x[p, 1] = x1 + dt * sv1
+        s = v[p, 0] * v[p, 0] + v[p, 1] * v[p, 1]
+        if not np.isfinite(s):
+            if bad < 0:
+                bad = p
+            continue
+        if s > vmax:
+            vmax = s
+            imax = p
+    return bad, np.sqrt(vmax), imax, bad_stress
+
+
+@nb.njit(cache=True)
+def g2p_linear(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
+    """fused.g2p_linear: velocity, position and L of every particle."""
+    return _g2p_linear(x, lo, h, ncell, gstart, gsize, grid, dt, flip, v, L, False, L, L, L,
+                       L, L)[:3]
+
+
+@nb.njit(cache=True)
+def g2p_linear_elastic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, lame, F, eps,
+                       stress0, stress):
+    """fused.g2p_linear_elastic: velocity, position and the linear-elastic update."""
+    return _g2p_linear(x, lo, h, ncell, gstart, gsize, grid, dt, flip, v, F, True, lame, F,
+                       eps, stress0, stress)
