@@ -185,6 +185,8 @@ class Particles:
             self._owner = np.empty(int(n * 1.25) + 16, dtype=np.int64)
         owner = self._owner[:n]
         with self.access(self.position_field) as x:
+            if self.comm.getSize() == 1:  # one owner: only the box test
+                return owner, _classify_serial(x, grid.lo, grid.hi, owner), 0
             nout, nmove = _classify(x, grid.lo, grid.hi, grid.h,
                                     np.asarray(grid.ncells, dtype=np.int64),
                                     grid.cell_rank_offset, self.comm.getRank(), owner)
@@ -288,6 +290,22 @@ def _classify(x, lo, hi, h, ncells, cell_rank_offset, me, owner):
             if r != me:
                 nmove += 1
     return nout, nmove
+
+
+@nb.njit(cache=True)
+def _classify_serial(x, lo, hi, owner):
+    """``_classify`` on one rank: owner 0 inside the closed box, -1 outside (also for NaN);
+    the number outside."""
+    n, dim = x.shape
+    nout = 0
+    for p in range(n):
+        inside = True
+        for d in range(dim):
+            if not (lo[d] <= x[p, d] <= hi[d]):
+                inside = False
+        owner[p] = 0 if inside else -1
+        nout += 0 if inside else 1
+    return nout
 
 
 @nb.njit(cache=True)

@@ -61,6 +61,9 @@ class ResidualAssembly:
         self.gravity = np.asarray(gravity, dtype=float)
         self.loc = self.da.createLocalVec()
         self.glob = self.da.createGlobalVec()
+        # one rank: the ghosted local layout is the global one (no ghost nodes), so P2G
+        # accumulates straight into the global vector (no zeroing and copy of a second one)
+        self.serial = self.loc.getSize() == self.glob.getSize() and grid.comm.getSize() == 1
         self.no_body = np.zeros((0, dim))
         self.no_affine = np.zeros((0, dim * dim))
         self.hoop = hoop  # axisymmetric: the hoop stress and stretch (petscmpm.axisymmetry)
@@ -140,8 +143,9 @@ class ResidualAssembly:
 
     def _begin(self):
         """The zeroed ghosted local array a P2G accumulates into."""
-        self.loc.zeroEntries()
-        return self.loc.getArray().reshape(-1, self.dof)
+        target = self.glob if self.serial else self.loc
+        target.zeroEntries()
+        return target.getArray().reshape(-1, self.dof)
 
     def _finish(self, particles, stray, mode, has_body):
         """Check for a stray particle, sum the ghosted contributions into the owned nodes,
@@ -152,8 +156,9 @@ class ResidualAssembly:
         if stray_id >= 0:
             raise RuntimeError(f"P2G: particle id {stray_id} reaches nodes outside its rank's "
                                "ghosted grid (it was not migrated to the rank owning its cell)")
-        self.glob.zeroEntries()
-        self.da.localToGlobal(self.loc, self.glob, addv=PETSc.InsertMode.ADD_VALUES)
+        if not self.serial:
+            self.glob.zeroEntries()
+            self.da.localToGlobal(self.loc, self.glob, addv=PETSc.InsertMode.ADD_VALUES)
         if mode & transfer.FORCES and mode & transfer.MASS_MOMENTUM and not has_body:
             o = self.o_fext
             ga = self.glob.getArray().reshape(-1, self.dof)

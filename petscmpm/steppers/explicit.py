@@ -526,6 +526,8 @@ class ExplicitStepper:
                 self.contact(sim, g, dt, out)
                 for c in sim.couplings:
                     c.finish(sim, dt, time)
+            if sim.assembly.serial:  # one rank: the global layout is the ghosted one
+                return self.out_glob.getArray(readonly=True).reshape(-1, self.ncol * dim)
             self.dm_out.globalToLocal(self.out_glob, self.out_loc)
             return self.out_loc.getArray(readonly=True).reshape(-1, self.ncol * dim)
 
