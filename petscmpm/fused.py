@@ -7,7 +7,8 @@ uGIMP, cpGIMP, quadratic and cubic B-splines) the weights are cheaper to recompu
 x_p than to store, so these kernels evaluate the same 1D kernels (``shapes/*``) per
 particle into a few L1-resident numbers and scatter or gather straight away; the results
 are those of ``transfer.p2g`` and ``transfer.g2p_blend`` / ``apic_b`` (same operations in
-the same order; tests/test_fused.py).  The kernels are written for dim = 2: with the
+the same order, bit-identical, except APIC's D_p = sum_i w_ip r r^T, summed direction by
+direction here: equal to round-off; tests/test_fused.py).  The kernels are written for dim = 2: with the
 dimension a run-time value numba cannot unroll the component loops, and the generic
 kernel measured 1.5x slower (docs/performance.md).
 
@@ -78,19 +79,26 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
         if affine_kind == AFFINE_GIVEN:
             c00, c01, c10, c11 = affine[p, 0], affine[p, 1], affine[p, 2], affine[p, 3]
         elif affine_kind == AFFINE_APIC:
-            # C = B D^-1, D = sum_i w_ip r r^T (transfer.apic_c)
-            d00 = d01 = d10 = d11 = 0.0
-            for b in range(npd):
-                for a in range(npd):
-                    if not (inside or (0 <= bx + a <= ncell[0] and 0 <= by + b <= ncell[1])):
-                        continue  # off the grid: the cache pads it with zero weight
-                    wgt = wk[0, a] * wk[1, b]
+            # C = B D^-1, D = sum_i w_ip r r^T (transfer.apic_c), by direction: with
+            # w_ab = wx_a wy_b and r = (r0_a, r1_b), D_00 = sum wx r0^2 sum wy, D_01 =
+            # sum wx r0 sum wy r1, D_11 = sum wx sum wy r1^2 (2 npd terms instead of
+            # npd^2; the same sums to round-off)
+            sx0 = sx1 = sx2 = sy0 = sy1 = sy2 = 0.0
+            for a in range(npd):
+                if inside or 0 <= bx + a <= ncell[0]:  # off the grid: zero weight
                     r0 = lo[0] + h * (bx + a) - x0
+                    sx0 += wk[0, a]
+                    sx1 += wk[0, a] * r0
+                    sx2 += wk[0, a] * r0 * r0
+            for b in range(npd):
+                if inside or 0 <= by + b <= ncell[1]:
                     r1 = lo[1] + h * (by + b) - x1
-                    d00 += wgt * r0 * r0
-                    d01 += wgt * r0 * r1
-                    d10 += wgt * r1 * r0
-                    d11 += wgt * r1 * r1
+                    sy0 += wk[1, b]
+                    sy1 += wk[1, b] * r1
+                    sy2 += wk[1, b] * r1 * r1
+            d00 = sx2 * sy0
+            d01 = d10 = sx1 * sy1
+            d11 = sx0 * sy2
             det_d = d00 * d11 - d01 * d10
             i00 = d11 / det_d
             i01 = -d01 / det_d
