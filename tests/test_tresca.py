@@ -258,8 +258,9 @@ def test_implicit_principal_tresca_tangent_is_the_derivative_of_its_return(szz0)
     # Claim: the implicit trial on the principal surface returns onto (s1 - s3)/2 = s_u
     # and its tangent d sigma / d H is the derivative of that return: central differences
     # (step 1e-9 of strains ~1e-3: truncation ~1e-12, round-off of kPa stresses over the
-    # step ~1e-10 of G; measured 4e-10 to 8e-10) agree to 1e-8 relative to G, with sigma_zz the intermediate principal stress (the in-plane case) and
-    # the minor one (the return acts out of the plane).  Perfect plasticity (S_t = 1).
+    # step ~1e-10 of G; measured 4e-10 to 8e-10) agree to 1e-8 relative to G, with
+    # sigma_zz the intermediate principal stress (the in-plane case) and the minor one
+    # (the return acts out of the plane).  Perfect plasticity (S_t = 1).
     from petscmpm.materials import tresca
 
     lam, mu = E * NU / ((1 + NU) * (1 - 2 * NU)), G
