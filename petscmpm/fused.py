@@ -142,6 +142,68 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
 
 
 @nb.njit(inline="always")
+def particle_update(p, x0, x1, sv0, sa0, sv1, sa1, l00, l01, l10, l11, dt, flip, x, v, L,
+                    elastic, pre, lame, F, eps, stress0, stress, bad, vmax, imax, bad_stress):
+    """The end of a fused G2P for particle p from its interpolated v^{n+1} (sv), a (sa) and
+    L: L stored, or (``elastic``) the plane-strain linear-elastic update; the FLIP/PIC blend,
+    the position, the speed check.  Returns the updated (bad, vmax^2, imax, bad_stress)."""
+    if elastic:
+        # F <- (I + dt L) F (transfer.update_f_row), eps += dt sym(L), sigma = sigma_0 +
+        # lambda tr(eps) I + 2 mu eps (materials.linear_elastic, plane strain)
+        q = 0 if lame.shape[0] == 1 else p
+        lam = lame[q, 0]
+        mu = lame[q, 1]
+        f00, f01, f10, f11 = F[p, 0], F[p, 1], F[p, 2], F[p, 3]
+        F[p, 0] = f00 + dt * l00 * f00 + dt * l01 * f10
+        F[p, 1] = f01 + dt * l00 * f01 + dt * l01 * f11
+        F[p, 2] = f10 + dt * l10 * f00 + dt * l11 * f10
+        F[p, 3] = f11 + dt * l10 * f01 + dt * l11 * f11
+        e00 = eps[p, 0] + 0.5 * dt * (l00 + l00)
+        e01 = eps[p, 1] + 0.5 * dt * (l01 + l10)
+        e10 = eps[p, 2] + 0.5 * dt * (l10 + l01)
+        e11 = eps[p, 3] + 0.5 * dt * (l11 + l11)
+        eps[p, 0] = e00
+        eps[p, 1] = e01
+        eps[p, 2] = e10
+        eps[p, 3] = e11
+        tr = e00 + e11
+        s00 = 2.0 * mu * e00 + lam * tr
+        s01 = 2.0 * mu * e01
+        s10 = 2.0 * mu * e10
+        s11 = 2.0 * mu * e11 + lam * tr
+        if pre:
+            s00 += stress0[p, 0]
+            s01 += stress0[p, 1]
+            s10 += stress0[p, 2]
+            s11 += stress0[p, 3]
+        stress[p, 0] = s00
+        stress[p, 1] = s01
+        stress[p, 2] = s10
+        stress[p, 3] = s11
+        if bad_stress < 0 and not (np.isfinite(s00) and np.isfinite(s01)
+                                   and np.isfinite(s10) and np.isfinite(s11)):
+            bad_stress = p
+    else:
+        L[p, 0] = l00
+        L[p, 1] = l01
+        L[p, 2] = l10
+        L[p, 3] = l11
+    # v <- flip (v + dt S a) + (1 - flip) S v^{n+1};  x <- x + dt S v^{n+1} (seed eq. 14)
+    v[p, 0] = flip * (v[p, 0] + dt * sa0) + (1.0 - flip) * sv0
+    x[p, 0] = x0 + dt * sv0
+    v[p, 1] = flip * (v[p, 1] + dt * sa1) + (1.0 - flip) * sv1
+    x[p, 1] = x1 + dt * sv1
+    s = v[p, 0] * v[p, 0] + v[p, 1] * v[p, 1]
+    if not np.isfinite(s):
+        if bad < 0:
+            bad = p
+    elif s > vmax:
+        vmax = s
+        imax = p
+    return bad, vmax, imax, bad_stress
+
+
+@nb.njit(inline="always")
 def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B,
            with_b, elastic, lame, F, eps, stress0, stress):
     """transfer.apic_b (``with_b``, a compile-time constant: 1.2x faster than a run-time
@@ -204,60 +266,9 @@ def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, dt, flip
             B[p, 1] = b01
             B[p, 2] = b10
             B[p, 3] = b11
-        if elastic:
-            # F <- (I + dt L) F (transfer.update_f_row), eps += dt sym(L), sigma = sigma_0 +
-            # lambda tr(eps) I + 2 mu eps (materials.linear_elastic, plane strain)
-            q = 0 if lame.shape[0] == 1 else p
-            lam = lame[q, 0]
-            mu = lame[q, 1]
-            f00, f01, f10, f11 = F[p, 0], F[p, 1], F[p, 2], F[p, 3]
-            F[p, 0] = f00 + dt * l00 * f00 + dt * l01 * f10
-            F[p, 1] = f01 + dt * l00 * f01 + dt * l01 * f11
-            F[p, 2] = f10 + dt * l10 * f00 + dt * l11 * f10
-            F[p, 3] = f11 + dt * l10 * f01 + dt * l11 * f11
-            e00 = eps[p, 0] + 0.5 * dt * (l00 + l00)
-            e01 = eps[p, 1] + 0.5 * dt * (l01 + l10)
-            e10 = eps[p, 2] + 0.5 * dt * (l10 + l01)
-            e11 = eps[p, 3] + 0.5 * dt * (l11 + l11)
-            eps[p, 0] = e00
-            eps[p, 1] = e01
-            eps[p, 2] = e10
-            eps[p, 3] = e11
-            tr = e00 + e11
-            s00 = 2.0 * mu * e00 + lam * tr
-            s01 = 2.0 * mu * e01
-            s10 = 2.0 * mu * e10
-            s11 = 2.0 * mu * e11 + lam * tr
-            if pre:
-                s00 += stress0[p, 0]
-                s01 += stress0[p, 1]
-                s10 += stress0[p, 2]
-                s11 += stress0[p, 3]
-            stress[p, 0] = s00
-            stress[p, 1] = s01
-            stress[p, 2] = s10
-            stress[p, 3] = s11
-            if bad_stress < 0 and not (np.isfinite(s00) and np.isfinite(s01)
-                                       and np.isfinite(s10) and np.isfinite(s11)):
-                bad_stress = p
-        else:
-            L[p, 0] = l00
-            L[p, 1] = l01
-            L[p, 2] = l10
-            L[p, 3] = l11
-        # v <- flip (v + dt S a) + (1 - flip) S v^{n+1};  x <- x + dt S v^{n+1} (seed eq. 14)
-        v[p, 0] = flip * (v[p, 0] + dt * sa0) + (1.0 - flip) * sv0
-        x[p, 0] = x0 + dt * sv0
-        v[p, 1] = flip * (v[p, 1] + dt * sa1) + (1.0 - flip) * sv1
-        x[p, 1] = x1 + dt * sv1
-        s = v[p, 0] * v[p, 0] + v[p, 1] * v[p, 1]
-        if not np.isfinite(s):
-            if bad < 0:
-                bad = p
-            continue
-        if s > vmax:
-            vmax = s
-            imax = p
+        bad, vmax, imax, bad_stress = particle_update(
+            p, x0, x1, sv0, sa0, sv1, sa1, l00, l01, l10, l11, dt, flip, x, v, L, elastic,
+            pre, lame, F, eps, stress0, stress, bad, vmax, imax, bad_stress)
     return bad, np.sqrt(vmax), imax, bad_stress
 
 

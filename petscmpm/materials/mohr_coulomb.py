@@ -300,6 +300,23 @@ def _update(L, dt, lame, prm, F, stress, szz, xi):
         xi[p, 0] += dxi
 
 
+@nb.njit(inline="always")
+def return_tangent(M, lam, mu, CH, tangent, p):
+    """Row p of d sigma / d H (n, 16) = M C_H: the return's derivative M on components
+    (xx, yy, zz, xy) times the small-strain trial's C_H = d trial / d H (00, 01, 10, 11);
+    CH is (4, 4) scratch, zero off the entries set here."""
+    CH[0, 0], CH[0, 3] = lam + 2.0 * mu, lam
+    CH[1, 0], CH[1, 3] = lam, lam + 2.0 * mu
+    CH[2, 0], CH[2, 3] = lam, lam
+    CH[3, 1], CH[3, 2] = mu, mu
+    for rr, comp in ((0, 0), (1, 3), (2, 3), (3, 1)):  # sigma_00, 01, 10, 11
+        for j in range(4):
+            v = 0.0
+            for k in range(4):
+                v += M[comp, k] * CH[k, j]
+            tangent[p, rr * 4 + j] = v
+
+
 @nb.njit(cache=True)
 def _trial_implicit(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, xi, tangent):
     """Small-strain trial sigma^n + C : sym(H), the return, and the consistent tangent
@@ -322,16 +339,7 @@ def _trial_implicit(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, xi, tangen
         stress[p, 0], stress[p, 3], szz[p, 0] = out[0], out[1], out[2]
         stress[p, 1] = stress[p, 2] = out[3]
         xi[p, 0] = xi_n[p, 0] + dxi
-        CH[0, 0], CH[0, 3] = lam + 2.0 * mu, lam
-        CH[1, 0], CH[1, 3] = lam, lam + 2.0 * mu
-        CH[2, 0], CH[2, 3] = lam, lam
-        CH[3, 1], CH[3, 2] = mu, mu
-        for rr, comp in ((0, 0), (1, 3), (2, 3), (3, 1)):  # sigma_00, 01, 10, 11
-            for j in range(4):
-                v = 0.0
-                for k in range(4):
-                    v += M[comp, k] * CH[k, j]
-                tangent[p, rr * 4 + j] = v
+        return_tangent(M, lam, mu, CH, tangent, p)
 
 
 class MohrCoulomb(PlanePlastic):

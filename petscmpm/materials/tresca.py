@@ -34,7 +34,7 @@ import numpy as np
 
 from petscmpm.errors import UserError
 from petscmpm.materials.base import row
-from petscmpm.materials.mohr_coulomb import mc_return
+from petscmpm.materials.mohr_coulomb import mc_return, return_tangent
 from petscmpm.materials.plane_plastic import PlanePlastic
 from petscmpm.options import Option
 from petscmpm.particles import REAL
@@ -402,13 +402,4 @@ def _trial_implicit_principal(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, 
         stress[p, 0], stress[p, 3], szz[p, 0] = out[0], out[1], out[2]
         stress[p, 1] = stress[p, 2] = out[3]
         xi[p, 0] = xi_n[p, 0] + dxi
-        CH[0, 0], CH[0, 3] = lam + 2.0 * mu, lam
-        CH[1, 0], CH[1, 3] = lam, lam + 2.0 * mu
-        CH[2, 0], CH[2, 3] = lam, lam
-        CH[3, 1], CH[3, 2] = mu, mu
-        for rr, comp in ((0, 0), (1, 3), (2, 3), (3, 1)):  # sigma_00, 01, 10, 11
-            for j in range(4):
-                v = 0.0
-                for k in range(4):
-                    v += M[comp, k] * CH[k, j]
-                tangent[p, rr * 4 + j] = v
+        return_tangent(M, lam, mu, CH, tangent, p)
