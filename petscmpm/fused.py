@@ -21,6 +21,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from petscmpm.materials.base import row
 from petscmpm.shapes.bspline import bspline2_1d, bspline3_1d
 from petscmpm.shapes.cpgimp import cpgimp_1d
 from petscmpm.shapes.gimp import gimp_1d
@@ -44,6 +45,17 @@ def _weights(w1d, npd, fold, x, p, lo, inv_h, ncell, param, shared, wk, dwk):
 
 
 @nb.njit(inline="always")
+def particle_loads(p, mass, v, stress, vol0, F, gravity, body, has_body):
+    """What a 2D P2G reads of particle p, into locals (a store to the grid array could
+    alias them otherwise): m, v, sigma, V = det F V^0 and the body acceleration g + b."""
+    vol = vol0[p, 0] * (F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2])  # V_p = det F_p V_p^0
+    b0 = gravity[0] + (body[p, 0] if has_body else 0.0)
+    b1 = gravity[1] + (body[p, 1] if has_body else 0.0)
+    return (mass[p, 0], v[p, 0], v[p, 1], stress[p, 0], stress[p, 1], stress[p, 2],
+            stress[p, 3], vol, b0, b1)
+
+
+@nb.njit(inline="always")
 def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affine,
            affine_kind, vol0, F, stress, body, gravity, out):
     """transfer.p2g (both blocks, one vector: the velocity) with the weights of the 1D
@@ -63,16 +75,8 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
         node0 = (bx - gstart[0]) + (by - gstart[1]) * gx
         if inside and (node0 < 0 or node0 + span >= nloc):
             return p
-        mp = mass[p, 0]
-        v0 = v[p, 0]
-        v1 = v[p, 1]
-        s00 = stress[p, 0]
-        s01 = stress[p, 1]
-        s10 = stress[p, 2]
-        s11 = stress[p, 3]
-        vol = vol0[p, 0] * (F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2])  # V_p = det F_p V_p^0
-        b0 = gravity[0] + (body[p, 0] if has_body else 0.0)
-        b1 = gravity[1] + (body[p, 1] if has_body else 0.0)
+        mp, v0, v1, s00, s01, s10, s11, vol, b0, b1 = particle_loads(
+            p, mass, v, stress, vol0, F, gravity, body, has_body)
         c00 = c01 = c10 = c11 = 0.0
         x0 = x[p, 0]
         x1 = x[p, 1]
@@ -150,7 +154,7 @@ def particle_update(p, x0, x1, sv0, sa0, sv1, sa1, l00, l01, l10, l11, dt, flip,
     if elastic:
         # F <- (I + dt L) F (transfer.update_f_row), eps += dt sym(L), sigma = sigma_0 +
         # lambda tr(eps) I + 2 mu eps (materials.linear_elastic, plane strain)
-        q = 0 if lame.shape[0] == 1 else p
+        q = row(lame, p)
         lam = lame[q, 0]
         mu = lame[q, 1]
         f00, f01, f10, f11 = F[p, 0], F[p, 1], F[p, 2], F[p, 3]

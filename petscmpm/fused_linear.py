@@ -15,7 +15,7 @@ import math
 import numba as nb
 import numpy as np
 
-from petscmpm.fused import particle_update
+from petscmpm.fused import particle_loads, particle_update
 
 
 @nb.njit(inline="always")
@@ -59,16 +59,8 @@ def p2g_linear(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_ki
             return p
         wx0, wx1 = 1.0 - xi, xi
         wy0, wy1 = 1.0 - eta, eta
-        mp = mass[p, 0]
-        v0 = v[p, 0]
-        v1 = v[p, 1]
-        s00 = stress[p, 0]
-        s01 = stress[p, 1]
-        s10 = stress[p, 2]
-        s11 = stress[p, 3]
-        vol = vol0[p, 0] * (F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2])  # V_p = det F_p V_p^0
-        b0 = gravity[0] + (body[p, 0] if has_body else 0.0)
-        b1 = gravity[1] + (body[p, 1] if has_body else 0.0)
+        mp, v0, v1, s00, s01, s10, s11, vol, b0, b1 = particle_loads(
+            p, mass, v, stress, vol0, F, gravity, body, has_body)
         # nodes (a, b) in fused.p2g_2d's order; dN/dxi = -1, +1
         _p2g_node(out, node0, wx0 * wy0, -1.0 * wy0 * inv_h, wx0 * -1.0 * inv_h, mp, v0, v1,
                   vol, s00, s01, s10, s11, has_body, b0, b1)

@@ -159,12 +159,11 @@ class ResidualAssembly:
         if not self.serial:
             self.glob.zeroEntries()
             self.da.localToGlobal(self.loc, self.glob, addv=PETSc.InsertMode.ADD_VALUES)
+        o = self.o_fext
         if mode & transfer.FORCES and mode & transfer.MASS_MOMENTUM and not has_body:
-            o = self.o_fext
             ga = self.glob.getArray().reshape(-1, self.dof)
             np.multiply(ga[:, 0:1], self.gravity, out=ga[:, o:o + self.dim])
         if self.nodal_load is not None and mode & transfer.FORCES:
-            o = self.o_fext
             ga = self.glob.getArray().reshape(-1, self.dof)
             if self.fields == 1:
                 ga[:, o:o + self.dim] += self.nodal_load

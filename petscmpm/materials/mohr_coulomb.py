@@ -301,6 +301,16 @@ def _update(L, dt, lame, prm, F, stress, szz, xi):
 
 
 @nb.njit(inline="always")
+def small_strain_trial(H, lam, mu, stress_n, szz_n, p):
+    """The trial stress (xx, yy, zz, xy) sigma^n + C : sym(H_p) of plane strain."""
+    tr = H[p, 0] + H[p, 3]
+    return (stress_n[p, 0] + lam * tr + 2.0 * mu * H[p, 0],
+            stress_n[p, 3] + lam * tr + 2.0 * mu * H[p, 3],
+            szz_n[p, 0] + lam * tr,
+            stress_n[p, 1] + mu * (H[p, 1] + H[p, 2]))
+
+
+@nb.njit(inline="always")
 def return_tangent(M, lam, mu, CH, tangent, p):
     """Row p of d sigma / d H (n, 16) = M C_H: the return's derivative M on components
     (xx, yy, zz, xy) times the small-strain trial's C_H = d trial / d H (00, 01, 10, 11);
@@ -328,11 +338,7 @@ def _trial_implicit(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, xi, tangen
         q = row(lame, p)
         lam, mu = lame[q, 0], lame[q, 1]
         q = row(prm, p)
-        tr = H[p, 0] + H[p, 3]
-        a = stress_n[p, 0] + lam * tr + 2.0 * mu * H[p, 0]
-        b = stress_n[p, 3] + lam * tr + 2.0 * mu * H[p, 3]
-        z = szz_n[p, 0] + lam * tr
-        c = stress_n[p, 1] + mu * (H[p, 1] + H[p, 2])
+        a, b, z, c = small_strain_trial(H, lam, mu, stress_n, szz_n, p)
         c_, sp, cp = strength(prm, q, xi_n[p, 0])  # lagged softening: the tangent of the
         _, dxi = mc_return(a, b, z, c, lam, mu, c_, sp, cp, prm[q, 3],  # step's strength
                            prm[q, 4], out, M)

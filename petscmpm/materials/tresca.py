@@ -34,7 +34,7 @@ import numpy as np
 
 from petscmpm.errors import UserError
 from petscmpm.materials.base import row
-from petscmpm.materials.mohr_coulomb import mc_return, return_tangent
+from petscmpm.materials.mohr_coulomb import mc_return, return_tangent, small_strain_trial
 from petscmpm.materials.plane_plastic import PlanePlastic
 from petscmpm.options import Option
 from petscmpm.particles import REAL
@@ -392,11 +392,7 @@ def _trial_implicit_principal(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, 
         q = row(lame, p)
         lam, mu = lame[q, 0], lame[q, 1]
         q = row(prm, p)
-        tr = H[p, 0] + H[p, 3]
-        a = stress_n[p, 0] + lam * tr + 2.0 * mu * H[p, 0]
-        b = stress_n[p, 3] + lam * tr + 2.0 * mu * H[p, 3]
-        z = szz_n[p, 0] + lam * tr
-        c = stress_n[p, 1] + mu * (H[p, 1] + H[p, 2])
+        a, b, z, c = small_strain_trial(H, lam, mu, stress_n, szz_n, p)
         su = prm[q, 0] * _softening(xi_n[p, 0], prm[q, 3], prm[q, 4])[0]
         _, dxi = mc_return(a, b, z, c, lam, mu, su, 0.0, 1.0, 0.0, np.inf, out, M)
         stress[p, 0], stress[p, 3], szz[p, 0] = out[0], out[1], out[2]
