@@ -14,6 +14,12 @@ the generic kernel measured 1.5x slower (docs/performance.md).
 
 A per-shape wrapper binds the 1D kernel as a compile-time constant (numba caches a
 module-level kernel once; a function passed as an argument would not be cached).
+
+Every per-particle and per-node array is passed flat (``a.reshape(-1)``, row p at
+a[width * p:]): indexed as a[p, k], numba keeps each 2D array's run-time row stride in a
+register, and with the eight or more arrays of a G2P that carries the material update the
+loop spills; flat, the row width is a compile-time constant (the fused linear-elastic G2P
+1.9x faster on AMD EPYC, docs/performance.md).
 """
 
 from __future__ import annotations
@@ -30,13 +36,22 @@ from petscmpm.shapes.tensor import reflect
 from petscmpm.transfer import AFFINE_APIC, AFFINE_APIC_GRADIENT, AFFINE_GIVEN, AFFINE_NONE
 
 
+def flat(a):
+    """The flat view of a C-contiguous array, as these kernels take them (reshape would
+    copy any other silently, and the kernels' writes would be lost)."""
+    if not a.flags.c_contiguous:
+        raise ValueError("petscmpm.fused: a kernel array is not C-contiguous")
+    return a.reshape(-1)
+
+
 @nb.njit(inline="always")
 def _weights(w1d, npd, fold, x, p, lo, inv_h, ncell, param, shared, wk, dwk):
     """1D weights and derivatives of particle p in both directions (tensor.tensor_evaluate's
-    first half); returns the base nodes and whether the whole stencil lies on the grid."""
+    first half; ``x`` flat); returns the base nodes and whether the whole stencil lies on the
+    grid."""
     row = 0 if shared else p
-    bx = w1d((x[p, 0] - lo[0]) * inv_h, ncell[0], param[row, 0], wk[0], dwk[0])
-    by = w1d((x[p, 1] - lo[1]) * inv_h, ncell[1], param[row, 1], wk[1], dwk[1])
+    bx = w1d((x[2 * p] - lo[0]) * inv_h, ncell[0], param[row, 0], wk[0], dwk[0])
+    by = w1d((x[2 * p + 1] - lo[1]) * inv_h, ncell[1], param[row, 1], wk[1], dwk[1])
     if fold:
         reflect(bx, ncell[0], wk[0], dwk[0])
         reflect(by, ncell[1], wk[1], dwk[1])
@@ -47,24 +62,31 @@ def _weights(w1d, npd, fold, x, p, lo, inv_h, ncell, param, shared, wk, dwk):
 @nb.njit(inline="always")
 def particle_loads(p, mass, v, stress, vol0, F, gravity, body, has_body):
     """What a 2D P2G reads of particle p, into locals (a store to the grid array could
-    alias them otherwise): m, v, sigma, V = det F V^0 and the body acceleration g + b."""
-    vol = vol0[p, 0] * (F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2])  # V_p = det F_p V_p^0
-    b0 = gravity[0] + (body[p, 0] if has_body else 0.0)
-    b1 = gravity[1] + (body[p, 1] if has_body else 0.0)
-    return (mass[p, 0], v[p, 0], v[p, 1], stress[p, 0], stress[p, 1], stress[p, 2],
-            stress[p, 3], vol, b0, b1)
+    alias them otherwise): m, v, sigma, V = det F V^0 and the body acceleration g + b.
+    The arrays are flat."""
+    q = 4 * p
+    vol = vol0[p] * (F[q] * F[q + 3] - F[q + 1] * F[q + 2])  # V_p = det F_p V_p^0
+    b0 = gravity[0] + (body[2 * p] if has_body else 0.0)
+    b1 = gravity[1] + (body[2 * p + 1] if has_body else 0.0)
+    return (mass[p], v[2 * p], v[2 * p + 1], stress[q], stress[q + 1], stress[q + 2],
+            stress[q + 3], vol, b0, b1)
 
 
 @nb.njit(inline="always")
 def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affine,
            affine_kind, vol0, F, stress, body, gravity, out):
     """transfer.p2g (both blocks, one vector: the velocity) with the weights of the 1D
-    kernel ``w1d`` evaluated on the way.  Returns the first stray particle or -1."""
-    n = x.shape[0]
-    nloc = out.shape[0]
+    kernel ``w1d`` evaluated on the way; ``affine`` None (no affine momentum part) or the
+    particles' B_p, C_p or L_p of ``affine_kind``; ``out`` the nodes' [m, m v, f_int,
+    f_ext].  Every per-particle and per-node array is flat (module docstring).  Returns
+    the first stray particle or -1."""
+    n = mass.shape[0]
+    nloc = out.shape[0] // 7
     inv_h = 1.0 / h
+    lo0 = lo[0]  # in locals: a store to the grid array could alias them otherwise
+    lo1 = lo[1]
     shared = param.shape[0] != n or n == 1
-    has_body = body.shape[0] == n
+    has_body = body.shape[0] == 2 * n
     wk = np.empty((2, npd))
     dwk = np.empty((2, npd))
     gx = gsize[0]
@@ -78,10 +100,16 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
         mp, v0, v1, s00, s01, s10, s11, vol, b0, b1 = particle_loads(
             p, mass, v, stress, vol0, F, gravity, body, has_body)
         c00 = c01 = c10 = c11 = 0.0
-        x0 = x[p, 0]
-        x1 = x[p, 1]
-        if affine_kind == AFFINE_GIVEN:
-            c00, c01, c10, c11 = affine[p, 0], affine[p, 1], affine[p, 2], affine[p, 3]
+        a00 = a01 = a10 = a11 = 0.0
+        x0 = x[2 * p]
+        x1 = x[2 * p + 1]
+        if affine is not None:
+            a00, a01, a10, a11 = affine[4 * p], affine[4 * p + 1], affine[4 * p + 2], \
+                affine[4 * p + 3]
+        if affine is None:  # pruned at compile time (no affine part)
+            pass
+        elif affine_kind == AFFINE_GIVEN:
+            c00, c01, c10, c11 = a00, a01, a10, a11
         elif affine_kind == AFFINE_APIC:
             # C = B D^-1, D = sum_i w_ip r r^T (transfer.apic_c), by direction: with
             # w_ab = wx_a wy_b and r = (r0_a, r1_b), D_00 = sum wx r0^2 sum wy, D_01 =
@@ -90,13 +118,13 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
             sx0 = sx1 = sx2 = sy0 = sy1 = sy2 = 0.0
             for a in range(npd):
                 if inside or 0 <= bx + a <= ncell[0]:  # off the grid: zero weight
-                    r0 = lo[0] + h * (bx + a) - x0
+                    r0 = lo0 + h * (bx + a) - x0
                     sx0 += wk[0, a]
                     sx1 += wk[0, a] * r0
                     sx2 += wk[0, a] * r0 * r0
             for b in range(npd):
                 if inside or 0 <= by + b <= ncell[1]:
-                    r1 = lo[1] + h * (by + b) - x1
+                    r1 = lo1 + h * (by + b) - x1
                     sy0 += wk[1, b]
                     sy1 += wk[1, b] * r1
                     sy2 += wk[1, b] * r1 * r1
@@ -107,11 +135,10 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
             i00 = d11 / det_d
             i01 = -d01 / det_d
             i11 = d00 / det_d
-            B = affine[p]
-            c00 = B[0] * i00 + B[1] * i01
-            c01 = B[0] * i01 + B[1] * i11
-            c10 = B[2] * i00 + B[3] * i01
-            c11 = B[2] * i01 + B[3] * i11
+            c00 = a00 * i00 + a01 * i01
+            c01 = a00 * i01 + a01 * i11
+            c10 = a10 * i00 + a11 * i01
+            c11 = a10 * i01 + a11 * i11
         for b in range(npd):
             wy = wk[1, b]
             dy = dwk[1, b]
@@ -124,80 +151,77 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
                 wgt = wk[0, a] * wy
                 g0 = dwk[0, a] * wy * inv_h
                 g1 = wk[0, a] * dy * inv_h
-                out[i, 0] += wgt * mp
-                out[i, 1] += wgt * mp * v0
-                out[i, 2] += wgt * mp * v1
+                k = 7 * i
+                out[k] += wgt * mp
+                out[k + 1] += wgt * mp * v0
+                out[k + 2] += wgt * mp * v1
                 # the affine part of the momentum (a node's sum sees the same additions in
                 # the same order as in transfer.p2g)
-                if affine_kind == AFFINE_APIC_GRADIENT:
-                    out[i, 1] += mp * (affine[p, 0] * g0 + affine[p, 1] * g1)
-                    out[i, 2] += mp * (affine[p, 2] * g0 + affine[p, 3] * g1)
+                if affine is None:
+                    pass
+                elif affine_kind == AFFINE_APIC_GRADIENT:
+                    out[k + 1] += mp * (a00 * g0 + a01 * g1)
+                    out[k + 2] += mp * (a10 * g0 + a11 * g1)
                 elif affine_kind != AFFINE_NONE:
-                    r0 = lo[0] + h * (bx + a) - x0
-                    r1 = lo[1] + h * (by + b) - x1
-                    out[i, 1] += wgt * mp * (c00 * r0 + c01 * r1)
-                    out[i, 2] += wgt * mp * (c10 * r0 + c11 * r1)
-                out[i, 3] -= vol * (s00 * g0 + s01 * g1)  # f_int = -V sigma . grad w
-                out[i, 4] -= vol * (s10 * g0 + s11 * g1)
+                    r0 = lo0 + h * (bx + a) - x0
+                    r1 = lo1 + h * (by + b) - x1
+                    out[k + 1] += wgt * mp * (c00 * r0 + c01 * r1)
+                    out[k + 2] += wgt * mp * (c10 * r0 + c11 * r1)
+                out[k + 3] -= vol * (s00 * g0 + s01 * g1)  # f_int = -V sigma . grad w
+                out[k + 4] -= vol * (s10 * g0 + s11 * g1)
                 if has_body:  # else f_ext = m_i g on the grid (transfer.p2g)
-                    out[i, 5] += wgt * mp * b0
-                    out[i, 6] += wgt * mp * b1
+                    out[k + 5] += wgt * mp * b0
+                    out[k + 6] += wgt * mp * b1
     return -1
 
 
 @nb.njit(inline="always")
 def particle_update(p, x0, x1, sv0, sa0, sv1, sa1, l00, l01, l10, l11, dt, flip, x, v, L,
-                    elastic, pre, lame, F, eps, stress0, stress, bad, vmax, imax, bad_stress):
+                    elastic, stress0, bad, vmax, imax, bad_stress):
     """The end of a fused G2P for particle p from its interpolated v^{n+1} (sv), a (sa) and
-    L: L stored, or (``elastic``) the plane-strain linear-elastic update; the FLIP/PIC blend,
-    the position, the speed check.  Returns the updated (bad, vmax^2, imax, bad_stress)."""
-    if elastic:
+    L: L stored, or the plane-strain linear-elastic update of ``elastic`` (lame, F, strain,
+    stress) with L in registers, plus the prestress ``stress0`` (each None or a tuple or
+    array, L None then: numba prunes the branch of an argument that is None at compile
+    time, not of a tuple's member; a run-time test of the prestress in the loop made the
+    linear G2P 1.6x slower on AMD EPYC); the FLIP/PIC blend, the position, the speed
+    check.  x, v, L and the material's per-particle arrays are flat.  Returns the updated
+    (bad, vmax^2, imax, bad_stress)."""
+    q = 4 * p
+    if elastic is not None:
+        lame, F, eps, stress = elastic
         # F <- (I + dt L) F (transfer.update_f_row), eps += dt sym(L), sigma = sigma_0 +
         # lambda tr(eps) I + 2 mu eps (materials.linear_elastic, plane strain)
-        q = row(lame, p)
-        lam = lame[q, 0]
-        mu = lame[q, 1]
-        f00, f01, f10, f11 = F[p, 0], F[p, 1], F[p, 2], F[p, 3]
-        F[p, 0] = f00 + dt * l00 * f00 + dt * l01 * f10
-        F[p, 1] = f01 + dt * l00 * f01 + dt * l01 * f11
-        F[p, 2] = f10 + dt * l10 * f00 + dt * l11 * f10
-        F[p, 3] = f11 + dt * l10 * f01 + dt * l11 * f11
-        e00 = eps[p, 0] + 0.5 * dt * (l00 + l00)
-        e01 = eps[p, 1] + 0.5 * dt * (l01 + l10)
-        e10 = eps[p, 2] + 0.5 * dt * (l10 + l01)
-        e11 = eps[p, 3] + 0.5 * dt * (l11 + l11)
-        eps[p, 0] = e00
-        eps[p, 1] = e01
-        eps[p, 2] = e10
-        eps[p, 3] = e11
+        r = row(lame, p)
+        lam = lame[r, 0]
+        mu = lame[r, 1]
+        _update_f_2d(F, q, dt, l00, l01, l10, l11)
+        e00 = eps[q] + 0.5 * dt * (l00 + l00)
+        e01 = eps[q + 1] + 0.5 * dt * (l01 + l10)
+        e10 = eps[q + 2] + 0.5 * dt * (l10 + l01)
+        e11 = eps[q + 3] + 0.5 * dt * (l11 + l11)
+        eps[q] = e00
+        eps[q + 1] = e01
+        eps[q + 2] = e10
+        eps[q + 3] = e11
         tr = e00 + e11
         s00 = 2.0 * mu * e00 + lam * tr
         s01 = 2.0 * mu * e01
         s10 = 2.0 * mu * e10
         s11 = 2.0 * mu * e11 + lam * tr
-        if pre:
-            s00 += stress0[p, 0]
-            s01 += stress0[p, 1]
-            s10 += stress0[p, 2]
-            s11 += stress0[p, 3]
-        stress[p, 0] = s00
-        stress[p, 1] = s01
-        stress[p, 2] = s10
-        stress[p, 3] = s11
-        if bad_stress < 0 and not (np.isfinite(s00) and np.isfinite(s01)
-                                   and np.isfinite(s10) and np.isfinite(s11)):
-            bad_stress = p
-    else:
-        L[p, 0] = l00
-        L[p, 1] = l01
-        L[p, 2] = l10
-        L[p, 3] = l11
+        bad_stress = _store_stress(stress, stress0, p, s00, s01, s10, s11, bad_stress)
+    if L is not None:  # (None when a material is updated here)
+        L[q] = l00
+        L[q + 1] = l01
+        L[q + 2] = l10
+        L[q + 3] = l11
     # v <- flip (v + dt S a) + (1 - flip) S v^{n+1};  x <- x + dt S v^{n+1} (seed eq. 14)
-    v[p, 0] = flip * (v[p, 0] + dt * sa0) + (1.0 - flip) * sv0
-    x[p, 0] = x0 + dt * sv0
-    v[p, 1] = flip * (v[p, 1] + dt * sa1) + (1.0 - flip) * sv1
-    x[p, 1] = x1 + dt * sv1
-    s = v[p, 0] * v[p, 0] + v[p, 1] * v[p, 1]
+    u0 = flip * (v[2 * p] + dt * sa0) + (1.0 - flip) * sv0
+    u1 = flip * (v[2 * p + 1] + dt * sa1) + (1.0 - flip) * sv1
+    v[2 * p] = u0
+    x[2 * p] = x0 + dt * sv0
+    v[2 * p + 1] = u1
+    x[2 * p + 1] = x1 + dt * sv1
+    s = u0 * u0 + u1 * u1
     if not np.isfinite(s):
         if bad < 0:
             bad = p
@@ -208,18 +232,55 @@ def particle_update(p, x0, x1, sv0, sa0, sv1, sa1, l00, l01, l10, l11, dt, flip,
 
 
 @nb.njit(inline="always")
-def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B,
-           with_b, elastic, lame, F, eps, stress0, stress):
-    """transfer.apic_b (``with_b``, a compile-time constant: 1.2x faster than a run-time
-    flag), transfer.g2p_blend with L and explicit.speed_check in one pass, the weights
-    evaluated on the way.  ``grid`` (nodes, >= 4): [v^{n+1}, a, ...].  With ``elastic``
-    (compile-time) L stays in registers and the plane-strain linear-elastic update of
-    materials.linear_elastic (F, strain, stress; the same operations in the same order)
-    and the stress's finiteness check follow in the same pass.  Returns (first non-finite
-    particle or -1, max |v_p|, its particle, first particle with a non-finite stress or
-    -1)."""
-    n = x.shape[0]
+def _update_f_2d(F, q, dt, l00, l01, l10, l11):
+    """F_p <- (I + dt L) F_p at F[q:q + 4] (transfer.update_f_row's order); returns the new
+    F_p."""
+    f00, f01, f10, f11 = F[q], F[q + 1], F[q + 2], F[q + 3]
+    g00 = f00 + dt * l00 * f00 + dt * l01 * f10
+    g01 = f01 + dt * l00 * f01 + dt * l01 * f11
+    g10 = f10 + dt * l10 * f00 + dt * l11 * f10
+    g11 = f11 + dt * l10 * f01 + dt * l11 * f11
+    F[q] = g00
+    F[q + 1] = g01
+    F[q + 2] = g10
+    F[q + 3] = g11
+    return g00, g01, g10, g11
+
+
+@nb.njit(inline="always")
+def _store_stress(stress, stress0, p, s00, s01, s10, s11, bad_stress):
+    """stress_p = s (+ the prestress sigma_0 unless None; both flat); the first particle
+    with a non-finite stress."""
+    q = 4 * p
+    if stress0 is not None:
+        s00 += stress0[q]
+        s01 += stress0[q + 1]
+        s10 += stress0[q + 2]
+        s11 += stress0[q + 3]
+    stress[q] = s00
+    stress[q + 1] = s01
+    stress[q + 2] = s10
+    stress[q + 3] = s11
+    if bad_stress < 0 and not (np.isfinite(s00) and np.isfinite(s01)
+                               and np.isfinite(s10) and np.isfinite(s11)):
+        bad_stress = p
+    return bad_stress
+
+
+@nb.njit(inline="always")
+def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L,
+           B, elastic, stress0):
+    """transfer.apic_b (``B`` not None), transfer.g2p_blend with L and explicit.speed_check
+    in one pass, the weights evaluated on the way.  ``grid``: ``gw`` >= 4 values a node,
+    [v^{n+1}, a, ...].  With ``elastic`` (particle_update) L stays in registers and the
+    linear-elastic update (materials.linear_elastic's operations in its order) and the
+    stress's finiteness check follow in the same pass.  Every per-particle and
+    per-node array is flat (module docstring).  Returns (first non-finite particle or -1,
+    max |v_p|, its particle, first particle with a non-finite stress or -1)."""
+    n = x.shape[0] // 2
     inv_h = 1.0 / h
+    lo0 = lo[0]
+    lo1 = lo[1]
     shared = param.shape[0] != n or n == 1
     wk = np.empty((2, npd))
     dwk = np.empty((2, npd))
@@ -228,13 +289,12 @@ def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, dt, flip
     bad_stress = -1
     vmax = 0.0
     imax = 0
-    pre = elastic and stress0.shape[0] == n and n > 0
     for p in range(n):
         bx, by, inside = _weights(w1d, npd, fold, x, p, lo, inv_h, ncell, param, shared,
                                   wk, dwk)
         node0 = (bx - gstart[0]) + (by - gstart[1]) * gx
-        x0 = x[p, 0]
-        x1 = x[p, 1]
+        x0 = x[2 * p]
+        x1 = x[2 * p + 1]
         sv0 = sv1 = sa0 = sa1 = 0.0
         l00 = l01 = l10 = l11 = 0.0
         b00 = b01 = b10 = b11 = 0.0
@@ -244,223 +304,130 @@ def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, dt, flip
             for a in range(npd):
                 if not (inside or (0 <= bx + a <= ncell[0] and 0 <= by + b <= ncell[1])):
                     continue  # off the grid: the cache pads it with zero weight
-                i = node0 + a + b * gx
+                k = gw * (node0 + a + b * gx)
                 wgt = wk[0, a] * wy
                 g0 = dwk[0, a] * wy * inv_h
                 g1 = wk[0, a] * dy * inv_h
-                u0 = grid[i, 0]
-                u1 = grid[i, 1]
+                u0 = grid[k]
+                u1 = grid[k + 1]
                 sv0 += wgt * u0
-                sa0 += wgt * grid[i, 2]
+                sa0 += wgt * grid[k + 2]
                 sv1 += wgt * u1
-                sa1 += wgt * grid[i, 3]
+                sa1 += wgt * grid[k + 3]
                 l00 += u0 * g0
                 l01 += u0 * g1
                 l10 += u1 * g0
                 l11 += u1 * g1
-                if with_b:  # B_p = sum_i w_ip v_i (x_i - x_p)^T at the old position
-                    r0 = lo[0] + h * (bx + a) - x0
-                    r1 = lo[1] + h * (by + b) - x1
+                if B is not None:  # B_p = sum_i w_ip v_i (x_i - x_p)^T at the old position
+                    r0 = lo0 + h * (bx + a) - x0
+                    r1 = lo1 + h * (by + b) - x1
                     b00 += wgt * u0 * r0
                     b01 += wgt * u0 * r1
                     b10 += wgt * u1 * r0
                     b11 += wgt * u1 * r1
-        if with_b:
-            B[p, 0] = b00
-            B[p, 1] = b01
-            B[p, 2] = b10
-            B[p, 3] = b11
+        if B is not None:
+            B[4 * p] = b00
+            B[4 * p + 1] = b01
+            B[4 * p + 2] = b10
+            B[4 * p + 3] = b11
         bad, vmax, imax, bad_stress = particle_update(
             p, x0, x1, sv0, sa0, sv1, sa1, l00, l01, l10, l11, dt, flip, x, v, L, elastic,
-            pre, lame, F, eps, stress0, stress, bad, vmax, imax, bad_stress)
+            stress0, bad, vmax, imax, bad_stress)
     return bad, np.sqrt(vmax), imax, bad_stress
 
 
 # ---------------------------------------------------------------- per-shape wrappers
-# Four per shape, so that a run compiles only what it calls (a cold numba cache compiles
-# each in 1-4 s): P2G without and with an affine momentum part, G2P without and with
-# APIC's B_p.  Arguments: see p2g_2d and g2p_2d.
+# Two per shape (P2G, G2P).  The variants are the arguments' types: an affine momentum
+# part, APIC's B_p, a material updated in G2P are None when absent, and numba compiles (and
+# caches) one specialisation per combination a run calls, with the absent branches pruned
+# at compile time (a cold numba cache compiles each in 1-4 s).  Arguments: see p2g_2d and
+# g2p_2d.
 
 
 @nb.njit(cache=True)
 def p2g_linear(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0, F,
                stress, body, gravity, out):
     return p2g_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, mass, v,
-                  affine, AFFINE_NONE, vol0, F, stress, body, gravity, out)
-
-
-@nb.njit(cache=True)
-def p2g_linear_affine(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind,
-                      vol0, F, stress, body, gravity, out):
-    return p2g_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, mass, v,
                   affine, affine_kind, vol0, F, stress, body, gravity, out)
 
 
 @nb.njit(cache=True)
-def g2p_linear(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
-    return g2p_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, False, False, B, B, B, B, B)[:3]
-
-
-@nb.njit(cache=True)
-def g2p_linear_elastic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, lame, F, eps,
-                       stress0, stress):
-    return g2p_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, F, F, False, True, lame, F, eps, stress0, stress)
-
-
-@nb.njit(cache=True)
-def g2p_linear_apic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
-    return g2p_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, True, False, B, B, B, B, B)[:3]
+def g2p_linear(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
+               stress0):
+    return g2p_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, grid, gw,
+                  dt, flip, v, L, B, elastic, stress0)
 
 
 @nb.njit(cache=True)
 def p2g_ugimp(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0, F,
               stress, body, gravity, out):
     return p2g_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
-                  affine, AFFINE_NONE, vol0, F, stress, body, gravity, out)
-
-
-@nb.njit(cache=True)
-def p2g_ugimp_affine(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind,
-                     vol0, F, stress, body, gravity, out):
-    return p2g_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
                   affine, affine_kind, vol0, F, stress, body, gravity, out)
 
 
 @nb.njit(cache=True)
-def g2p_ugimp(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
-    return g2p_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, False, False, B, B, B, B, B)[:3]
-
-
-@nb.njit(cache=True)
-def g2p_ugimp_elastic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, lame, F, eps,
-                      stress0, stress):
-    return g2p_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, F, F, False, True, lame, F, eps, stress0, stress)
-
-
-@nb.njit(cache=True)
-def g2p_ugimp_apic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
-    return g2p_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, True, False, B, B, B, B, B)[:3]
+def g2p_ugimp(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
+              stress0):
+    return g2p_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, gw,
+                  dt, flip, v, L, B, elastic, stress0)
 
 
 @nb.njit(cache=True)
 def p2g_cpgimp(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0, F,
                stress, body, gravity, out):
     return p2g_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
-                  affine, AFFINE_NONE, vol0, F, stress, body, gravity, out)
-
-
-@nb.njit(cache=True)
-def p2g_cpgimp_affine(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind,
-                      vol0, F, stress, body, gravity, out):
-    return p2g_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
                   affine, affine_kind, vol0, F, stress, body, gravity, out)
 
 
 @nb.njit(cache=True)
-def g2p_cpgimp(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
-    return g2p_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, False, False, B, B, B, B, B)[:3]
-
-
-@nb.njit(cache=True)
-def g2p_cpgimp_elastic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, lame, F, eps,
-                       stress0, stress):
-    return g2p_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, F, F, False, True, lame, F, eps, stress0, stress)
-
-
-@nb.njit(cache=True)
-def g2p_cpgimp_apic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
-    return g2p_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, True, False, B, B, B, B, B)[:3]
+def g2p_cpgimp(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
+               stress0):
+    return g2p_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, gw,
+                  dt, flip, v, L, B, elastic, stress0)
 
 
 @nb.njit(cache=True)
 def p2g_bspline2(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0, F,
                  stress, body, gravity, out):
     return p2g_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
-                  affine, AFFINE_NONE, vol0, F, stress, body, gravity, out)
-
-
-@nb.njit(cache=True)
-def p2g_bspline2_affine(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind,
-                        vol0, F, stress, body, gravity, out):
-    return p2g_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
                   affine, affine_kind, vol0, F, stress, body, gravity, out)
 
 
 @nb.njit(cache=True)
-def g2p_bspline2(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
-    return g2p_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, False, False, B, B, B, B, B)[:3]
-
-
-@nb.njit(cache=True)
-def g2p_bspline2_elastic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, lame, F, eps,
-                         stress0, stress):
-    return g2p_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, F, F, False, True, lame, F, eps, stress0, stress)
-
-
-@nb.njit(cache=True)
-def g2p_bspline2_apic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
-    return g2p_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, True, False, B, B, B, B, B)[:3]
+def g2p_bspline2(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
+                 stress0):
+    return g2p_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, gw,
+                  dt, flip, v, L, B, elastic, stress0)
 
 
 @nb.njit(cache=True)
 def p2g_bspline3(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0, F,
                  stress, body, gravity, out):
     return p2g_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
-                  affine, AFFINE_NONE, vol0, F, stress, body, gravity, out)
-
-
-@nb.njit(cache=True)
-def p2g_bspline3_affine(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind,
-                        vol0, F, stress, body, gravity, out):
-    return p2g_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, mass, v,
                   affine, affine_kind, vol0, F, stress, body, gravity, out)
 
 
 @nb.njit(cache=True)
-def g2p_bspline3(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
-    return g2p_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, False, False, B, B, B, B, B)[:3]
+def g2p_bspline3(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
+                 stress0):
+    return g2p_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, gw,
+                  dt, flip, v, L, B, elastic, stress0)
 
 
-@nb.njit(cache=True)
-def g2p_bspline3_elastic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, lame, F, eps,
-                         stress0, stress):
-    return g2p_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, F, F, False, True, lame, F, eps, stress0, stress)
-
-
-@nb.njit(cache=True)
-def g2p_bspline3_apic(x, lo, h, ncell, gstart, gsize, param, grid, dt, flip, v, L, B):
-    return g2p_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, dt,
-                  flip, v, L, B, True, False, B, B, B, B, B)[:3]
-
-
-def kernels(shape_name, affine, apic, elastic=False):
-    """The (P2G, G2P) pair of a tensor-product shape for a step with an affine momentum
-    part (``affine``) and APIC's B_p (``apic``), or None for other shapes; ``elastic``:
-    the G2P that also does the plane-strain linear-elastic update (not with ``apic``)."""
+def kernels(shape_name, affine):
+    """The (P2G, G2P) pair of a tensor-product shape, or None for other shapes; the linear
+    hat's kernels with the weights in registers (petscmpm.fused_linear) where they apply:
+    P2G without an affine part (``affine`` False), G2P without B_p (the stepper picks)."""
     base = {"cpgimp_stretch": "cpgimp"}.get(shape_name, shape_name)
     if base not in ("linear", "ugimp", "cpgimp", "bspline2", "bspline3"):
         return None
-    p2g = globals()[f"p2g_{base}" + ("_affine" if affine else "")]
-    g2p = globals()[f"g2p_{base}" + ("_apic" if apic else "_elastic" if elastic else "")]
-    if base == "linear":  # the weights in registers (petscmpm.fused_linear)
+    p2g, g2p = globals()[f"p2g_{base}"], globals()[f"g2p_{base}"]
+    if base == "linear":
         from petscmpm import fused_linear
 
         if not affine:
             p2g = fused_linear.p2g_linear
-        if not apic:
-            g2p = fused_linear.g2p_linear_elastic if elastic else fused_linear.g2p_linear
+        g2p = fused_linear.g2p_linear
     return p2g, g2p
+
+

@@ -13,7 +13,7 @@ import numba as nb
 import numpy as np
 from petsc4py import PETSc
 
-from petscmpm import transfer
+from petscmpm import fused, transfer
 
 
 class ShapeCache:
@@ -132,12 +132,14 @@ class ResidualAssembly:
         with particles.access(*names) as views:
             fv = dict(zip(names, views, strict=True))
             g = self.grid
+            fv = {k: fused.flat(a) for k, a in fv.items()}
             stray = kernel(fv["x"], g.lo, g.h, g.ncells_array, g.ghost_start, g.ghost_size,
                            param, fv["mass"], fv["v"],
-                           self.no_affine if affine is None else affine,
+                           None if affine is None else fused.flat(affine),
                            transfer.AFFINE_NONE if affine is None else affine_kind,
                            fv["vol0"], fv["F"], fv["stress"],
-                           fv.get("body_force", self.no_body), self.gravity, la)
+                           fv.get("body_force", fused.flat(self.no_body)), self.gravity,
+                           fused.flat(la))
         return self._finish(particles, stray, transfer.MASS_MOMENTUM | transfer.FORCES,
                             "body_force" in fv)
 

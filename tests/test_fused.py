@@ -17,6 +17,10 @@ DISKS = {**read_opts_file("colliding_disks.opts"), "mpm_final_time": 2.5}
 COLUMN = {**read_opts_file("column_self_weight_explicit.opts"), "mpm_max_steps": 60,
           "mpm_monitor": 0}
 
+# the disks in neo-Hookean (the material pass after the fused G2P)
+NEO_DISKS = {**DISKS, "mpm_material": "neo_hookean"}
+NAMES = {id(DISKS): "disks", id(COLUMN): "column", id(NEO_DISKS): "neo-disks"}
+
 
 def _difference(opts, comm=None):
     """Largest relative difference, field by field (scaled by the field's largest value),
@@ -36,11 +40,12 @@ def _difference(opts, comm=None):
 CASES = [("linear", "flip", DISKS), ("linear", "apic", DISKS), ("ugimp", "blend", DISKS),
          ("bspline2", "apic", DISKS), ("bspline3", "pic", DISKS), ("cpgimp", "flip", DISKS),
          ("ugimp", "flip", COLUMN), ("bspline2", "apic", COLUMN), ("cpgimp_stretch", "flip",
-                                                                     COLUMN)]
+                                                                     COLUMN),
+         ("bspline2", "apic", NEO_DISKS), ("linear", "flip", NEO_DISKS)]
 
 
 @pytest.mark.parametrize("shape,update,base", CASES,
-                         ids=[f"{s}-{u}-{'disks' if b is DISKS else 'column'}"
+                         ids=[f"{s}-{u}-{NAMES[id(b)]}"
                               for s, u, b in CASES])
 def test_fused_kernels_give_the_cached_fields(shape, update, base):
     # Claim: the fused kernels do the cached path's operations in the same order, so the
@@ -61,13 +66,18 @@ def test_fused_kernels_are_not_used_where_the_step_needs_the_cache():
     assert all_true(not sim.stepper.fused)
 
 
-def test_fused_g2p_updates_linear_elasticity_only_where_it_can():
-    # Claim: a plane-strain linear-elastic run (the disks) takes the G2P that also updates
-    # F, strain and stress (its fields are the cached path's: the cases above); APIC and
-    # the Tresca clay keep the separate material pass
-    plain = run_case({**DISKS, "mpm_max_steps": 2})
-    apic = run_case({**DISKS, "mpm_max_steps": 2, "mpm_velocity_update": "apic"})
-    tresca = run_case({**DISKS, "mpm_max_steps": 2, "mpm_material": "tresca"})
-    assert all_true(plain.stepper.fused_elastic is not None
-                    and apic.stepper.fused_elastic is None and apic.stepper.fused
-                    and tresca.stepper.fused_elastic is None and tresca.stepper.fused)
+def test_fused_g2p_updates_linear_elasticity_only_where_it_is_faster():
+    # Claim: a plane-strain linear-elastic run with the linear hat and FLIP (the disks)
+    # takes the G2P that also updates F, strain and stress (its fields are the cached
+    # path's: the cases above); APIC, the B-splines, the neo-Hookean solid and the Tresca
+    # clay keep the separate material pass (slower fused: docs/performance.md)
+    kinds = {}
+    for name, extra in [("plain", {}), ("apic", {"mpm_velocity_update": "apic"}),
+                        ("bspline2", {"mpm_shape": "bspline2"}),
+                        ("neo", {"mpm_material": "neo_hookean"}),
+                        ("tresca", {"mpm_material": "tresca"})]:
+        sim = run_case({**DISKS, "mpm_max_steps": 2, **extra})
+        kinds[name] = (bool(sim.stepper.fused), sim.stepper.fused_material is not None)
+    assert all_true(kinds == {"plain": (True, True), "apic": (True, False),
+                              "bspline2": (True, False), "neo": (True, False),
+                              "tresca": (True, False)})

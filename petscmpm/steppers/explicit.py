@@ -23,7 +23,7 @@ from contextlib import nullcontext
 import numba as nb
 import numpy as np
 
-from petscmpm import transfer
+from petscmpm import fused, transfer
 from petscmpm.errors import BlowUpError, UserError
 from petscmpm.options import Option
 from petscmpm.particles import REAL
@@ -230,16 +230,20 @@ class Scratch:
         return self._a[:n]
 
 
-def _plane_linear_elastic(material):
-    """The run's one plane-strain linear-elastic material (a scene's single body's), which
-    the fused G2P can update in its own pass, or None."""
+def _fused_material(material, shape_name, apic):
+    """The run's one plane-strain linear-elastic material (a scene's single body's) that
+    the fused G2P updates in its own pass, or None.  Only the linear hat's G2P without
+    B_p (fused_linear) takes it: measured on AMD EPYC (docs/performance.md), the update in
+    the pass is faster there (1.58e7 against 1.52e7 particle-steps/s at 1e6 particles) and
+    slower in the 9- and 16-node stencils' kernels (B-splines, GIMP) and for the
+    neo-Hookean solid (its logarithm; B-spline APIC 6.9e6 against 7.3e6)."""
     from petscmpm.materials.linear_elastic import LinearElastic
 
     mats = list(material) if hasattr(material, "materials") else [material]
-    if len(mats) == 1 and type(mats[0]) is LinearElastic and not mats[0].hoop \
-            and mats[0].dim == 2:
-        return mats[0]
-    return None
+    if shape_name != "linear" or apic or len(mats) != 1 or type(mats[0]) is not LinearElastic \
+            or mats[0].hoop or mats[0].dim != 2:
+        return None
+    return mats[0]
 
 
 # ------------------------------------------------------------------- stepper
@@ -308,8 +312,7 @@ class ExplicitStepper:
         self.started = False
         self.fused_option = reader.get("mpm_fused_kernels")
         self.fused = None  # the shape's fused (P2G, G2P) kernels, () if none: fused_for
-        self.fused_elastic = None  # the linear-elastic material the fused G2P updates
-        self._no_b = np.zeros((0, dim * dim))
+        self.fused_material = None  # the linear-elastic material the fused G2P updates
 
     def _read_update(self, reader):
         self.update = reader.get("mpm_velocity_update")
@@ -482,25 +485,27 @@ class ExplicitStepper:
         with timer("P2G"):
             g = self.fused_p2g(sim, param)
         loc = self._grid_step(sim, g, dt, time)
-        if self.fused_elastic is not None:  # G2P with the material update in one pass
-            mat = self.fused_elastic
-            with timer("G2P"), parts.access("x", "v", "F", "strain", "stress") as (
-                    x, v, F, eps, stress), mat.lame(parts) as lame, \
-                    mat.stress0(parts) as s0:
-                bad, vmax, imax, bad_stress = g2p(
-                    x, grid.lo, grid.h, grid.ncells_array, grid.ghost_start, grid.ghost_size,
-                    param, loc, dt, self.flip, v, lame, F, eps, s0, stress)
-            self._check(sim, dt, step, time, bad, vmax, imax, bad_stress)
-            return
-        L = self.L.get(parts.local_size)
-        with timer("G2P"), parts.access("x", "v") as (x, v), \
-                (parts.access("B") if self.update == "apic" else nullcontext(self._no_b)) as B:
-            bad, vmax, imax = g2p(x, grid.lo, grid.h, grid.ncells_array, grid.ghost_start,
-                                  grid.ghost_size, param, loc, dt, self.flip, v, L, B)
-        with timer("Material"):
-            self._stress_update(sim, None, loc, 0, dt, have_l=True)
-            with parts.access("stress") as stress:
-                bad_stress = first_nonfinite(stress)
+        apic = self.update == "apic"
+        names = ["x", "v"] + (["B"] if apic else [])
+        mat = self.fused_material
+        if mat is not None:
+            names += ["F", "strain", "stress"]
+        L = self.L.get(parts.local_size) if mat is None else None
+        with timer("G2P"), parts.access(*names) as views, \
+                (mat.lame(parts) if mat else nullcontext()) as lame, \
+                (mat.stress0(parts) if mat else nullcontext()) as s0:
+            f = {k: fused.flat(a) for k, a in zip(names, views, strict=True)}  # flat arrays
+            elastic = (lame, f["F"], f["strain"], f["stress"]) if mat else None
+            prestress = fused.flat(s0) if mat is not None and s0.shape[0] else None
+            bad, vmax, imax, bad_stress = g2p(
+                f["x"], grid.lo, grid.h, grid.ncells_array, grid.ghost_start,
+                grid.ghost_size, param, fused.flat(loc), loc.shape[1], dt, self.flip, f["v"],
+                None if L is None else fused.flat(L), f.get("B"), elastic, prestress)
+        if mat is None:
+            with timer("Material"):
+                self._stress_update(sim, None, loc, 0, dt, have_l=True)
+                with parts.access("stress") as stress:
+                    bad_stress = first_nonfinite(stress)
         self._check(sim, dt, step, time, bad, vmax, imax, bad_stress)
 
     def fused_p2g(self, sim, param):
@@ -554,12 +559,9 @@ class ExplicitStepper:
                 or self.layout.multi or self.geometry.hoop \
                 or sim.assembly.vectors != ("v",) or type(self).step is not ExplicitStepper.step:
             return None
-        from petscmpm import fused
-
-        self.fused_elastic = _plane_linear_elastic(sim.material) \
-            if self.update != "apic" else None
-        return fused.kernels(sim.shape.name, self.affine_field() is not None,
-                             self.update == "apic", self.fused_elastic is not None)
+        self.fused_material = _fused_material(sim.material, sim.shape.name,
+                                              self.update == "apic")
+        return fused.kernels(sim.shape.name, self.affine_field() is not None)
 
     def start(self, sim, cache):
         """Before the first step: the IMLS corner data need L_p (seed eq. 141), taken as the
