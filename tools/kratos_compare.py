@@ -19,8 +19,9 @@ gives particle-steps per second and their ratio.
 ``--problem column``: a laterally confined elastic column under self-weight (height 1 m,
 width 1/8 m, E = 1e7 Pa, nu = 0.3, rho = 1000 kg/m^3, g = 9.81 m/s^2; rollers on the sides,
 the base fixed), solved statically in one load step by each code's implicit solver (Kratos:
-the MPM static solver, Newton with its default AMGCL-preconditioned CG; petscmpm: the
-implicit quasi-static stepper, CG + GAMG); linear MPM, 2 x 2 points a cell, ``--cells`` the
+the MPM static solver, "analysis_type": "linear", its default AMGCL-preconditioned CG to
+1e-7; petscmpm: the implicit quasi-static stepper, one linear solve (-snes_type ksponly),
+CG + GAMG to 1e-7); linear MPM, 2 x 2 points a cell, ``--cells`` the
 cells over the height.  Both errors are the one of cases/column.py, from each code's own
 particle stresses: e = sum_p |sigma_yy,p - sigma_yy(Y_p)| V_p / (V rho g H) with the exact
 sigma_yy(Y) = -rho g (H - Y); the time is each code's solution loop.
@@ -307,7 +308,8 @@ def run_petscmpm_column(n, work):
            "-mpm_ppc", "2", "-mpm_h", repr(1.0 / n), "-mpm_stepper", "implicit",
            "-mpm_implicit_mode", "quasistatic", "-mpm_load_steps", "1",
            "-mpm_final_time", "1", "-ksp_type", "cg", "-pc_type", "gamg",
-           "-mpm_summary", summ]
+           # one linear solve to Kratos' Krylov tolerance (its "analysis_type": "linear")
+           "-snes_type", "ksponly", "-ksp_rtol", "1e-7", "-mpm_summary", summ]
     p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     if p.returncode:
         raise SystemExit(p.stdout + p.stderr)
@@ -321,6 +323,9 @@ def column_table(python, cells):
     print("| cells (height x width) | particles | Kratos [s] | petscmpm [s] | petscmpm / "
           "Kratos speed | stress error Kratos | stress error petscmpm |")
     print("|---|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as work:  # warm-up: numba's cache, the file system
+        run_kratos_column(python, cells[0], work)
+        run_petscmpm_column(cells[0], work)
     for n in cells:
         with tempfile.TemporaryDirectory() as work:
             k = run_kratos_column(python, n, work)
