@@ -51,7 +51,8 @@ def test_fused_kernels_give_the_cached_fields(shape, update, base):
     # Claim: the fused kernels do the cached path's operations in the same order, so the
     # fields agree to round-off on 2 ranks and on 1 (measured 0: bit-identical, except
     # APIC with the B-splines, whose D_p the fused P2G sums direction by direction: 6e-15
-    # (disks), 1.4e-14 (column); bound 1e-12 relative, the issue's)
+    # (disks), 1.4e-14 (column), 1.1e-14 (neo-Hookean disks); bound 1e-12 relative, the
+    # issue's)
     opts = {**base, "mpm_shape": shape, "mpm_velocity_update": update}
     two = _difference(opts)
     one = COMM.bcast(_difference(opts, comm=PETSc.COMM_SELF) if COMM.rank == 0 else None)
