@@ -45,31 +45,32 @@ def flat(a):
 
 
 @nb.njit(inline="always")
-def _weights(w1d, npd, fold, x, p, lo, inv_h, ncell, param, shared, wk, dwk):
-    """1D weights and derivatives of particle p in both directions (tensor.tensor_evaluate's
-    first half; ``x`` flat); returns the base nodes and whether the whole stencil lies on the
-    grid."""
+def _weights(w1d, npd, fold, x, p, lo, inv_h, ncell, param, shared, wx, dwx, wy, dwy):
+    """1D weights and derivatives of particle p in both directions into wx, dwx, wy, dwy
+    (tensor.tensor_evaluate's first half; ``x`` flat; four arrays, not rows of one: a row
+    is a view, and its reference count costs a call a particle); returns the base nodes and
+    whether the whole stencil lies on the grid."""
     row = 0 if shared else p
-    bx = w1d((x[2 * p] - lo[0]) * inv_h, ncell[0], param[row, 0], wk[0], dwk[0])
-    by = w1d((x[2 * p + 1] - lo[1]) * inv_h, ncell[1], param[row, 1], wk[1], dwk[1])
+    bx = w1d((x[2 * p] - lo[0]) * inv_h, ncell[0], param[row, 0], wx, dwx)
+    by = w1d((x[2 * p + 1] - lo[1]) * inv_h, ncell[1], param[row, 1], wy, dwy)
     if fold:
-        reflect(bx, ncell[0], wk[0], dwk[0])
-        reflect(by, ncell[1], wk[1], dwk[1])
+        reflect(bx, ncell[0], wx, dwx)
+        reflect(by, ncell[1], wy, dwy)
     inside = bx >= 0 and by >= 0 and bx + npd - 1 <= ncell[0] and by + npd - 1 <= ncell[1]
     return bx, by, inside
 
 
 @nb.njit(inline="always")
-def particle_loads(p, mass, v, stress, vol0, F, gravity, body, has_body):
+def particle_loads(p, mass, v, stress, vol0, F):
     """What a 2D P2G reads of particle p, into locals (a store to the grid array could
-    alias them otherwise): m, v, sigma, V = det F V^0 and the body acceleration g + b.
-    The arrays are flat."""
+    alias them otherwise): m, v, sigma and V = det F V^0 (flat arrays).  Branch-free: a
+    branch in an inlined helper that takes arrays leaves numba's reference counting of
+    them in the loop (an NRT_incref/decref call pair a particle, and every live value
+    spilled around it: the linear P2G 2x slower, docs/performance.md)."""
     q = 4 * p
     vol = vol0[p] * (F[q] * F[q + 3] - F[q + 1] * F[q + 2])  # V_p = det F_p V_p^0
-    b0 = gravity[0] + (body[2 * p] if has_body else 0.0)
-    b1 = gravity[1] + (body[2 * p + 1] if has_body else 0.0)
     return (mass[p], v[2 * p], v[2 * p + 1], stress[q], stress[q + 1], stress[q + 2],
-            stress[q + 3], vol, b0, b1)
+            stress[q + 3], vol)
 
 
 @nb.njit(inline="always")
@@ -87,18 +88,21 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
     lo1 = lo[1]
     shared = param.shape[0] != n or n == 1
     has_body = body.shape[0] == 2 * n
-    wk = np.empty((2, npd))
-    dwk = np.empty((2, npd))
+    wx = np.empty(npd)
+    dwx = np.empty(npd)
+    wy = np.empty(npd)
+    dwy = np.empty(npd)
     gx = gsize[0]
     span = (npd - 1) * (1 + gx)  # last node of the stencil relative to its first
     for p in range(n):
         bx, by, inside = _weights(w1d, npd, fold, x, p, lo, inv_h, ncell, param, shared,
-                                  wk, dwk)
+                                  wx, dwx, wy, dwy)
         node0 = (bx - gstart[0]) + (by - gstart[1]) * gx
         if inside and (node0 < 0 or node0 + span >= nloc):
             return p
-        mp, v0, v1, s00, s01, s10, s11, vol, b0, b1 = particle_loads(
-            p, mass, v, stress, vol0, F, gravity, body, has_body)
+        mp, v0, v1, s00, s01, s10, s11, vol = particle_loads(p, mass, v, stress, vol0, F)
+        b0 = gravity[0] + (body[2 * p] if has_body else 0.0)  # g + b
+        b1 = gravity[1] + (body[2 * p + 1] if has_body else 0.0)
         c00 = c01 = c10 = c11 = 0.0
         a00 = a01 = a10 = a11 = 0.0
         x0 = x[2 * p]
@@ -119,15 +123,15 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
             for a in range(npd):
                 if inside or 0 <= bx + a <= ncell[0]:  # off the grid: zero weight
                     r0 = lo0 + h * (bx + a) - x0
-                    sx0 += wk[0, a]
-                    sx1 += wk[0, a] * r0
-                    sx2 += wk[0, a] * r0 * r0
+                    sx0 += wx[a]
+                    sx1 += wx[a] * r0
+                    sx2 += wx[a] * r0 * r0
             for b in range(npd):
                 if inside or 0 <= by + b <= ncell[1]:
                     r1 = lo1 + h * (by + b) - x1
-                    sy0 += wk[1, b]
-                    sy1 += wk[1, b] * r1
-                    sy2 += wk[1, b] * r1 * r1
+                    sy0 += wy[b]
+                    sy1 += wy[b] * r1
+                    sy2 += wy[b] * r1 * r1
             d00 = sx2 * sy0
             d01 = d10 = sx1 * sy1
             d11 = sx0 * sy2
@@ -140,17 +144,17 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
             c10 = a10 * i00 + a11 * i01
             c11 = a10 * i01 + a11 * i11
         for b in range(npd):
-            wy = wk[1, b]
-            dy = dwk[1, b]
+            wyb = wy[b]
+            dy = dwy[b]
             for a in range(npd):
                 if not (inside or (0 <= bx + a <= ncell[0] and 0 <= by + b <= ncell[1])):
                     continue  # off the grid: the cache pads it with zero weight
                 i = node0 + a + b * gx
                 if not inside and (i < 0 or i >= nloc):
                     return p
-                wgt = wk[0, a] * wy
-                g0 = dwk[0, a] * wy * inv_h
-                g1 = wk[0, a] * dy * inv_h
+                wgt = wx[a] * wyb
+                g0 = dwx[a] * wyb * inv_h
+                g1 = wx[a] * dy * inv_h
                 k = 7 * i
                 out[k] += wgt * mp
                 out[k + 1] += wgt * mp * v0
@@ -282,8 +286,10 @@ def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, 
     lo0 = lo[0]
     lo1 = lo[1]
     shared = param.shape[0] != n or n == 1
-    wk = np.empty((2, npd))
-    dwk = np.empty((2, npd))
+    wx = np.empty(npd)
+    dwx = np.empty(npd)
+    wy = np.empty(npd)
+    dwy = np.empty(npd)
     gx = gsize[0]
     bad = -1
     bad_stress = -1
@@ -291,7 +297,7 @@ def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, 
     imax = 0
     for p in range(n):
         bx, by, inside = _weights(w1d, npd, fold, x, p, lo, inv_h, ncell, param, shared,
-                                  wk, dwk)
+                                  wx, dwx, wy, dwy)
         node0 = (bx - gstart[0]) + (by - gstart[1]) * gx
         x0 = x[2 * p]
         x1 = x[2 * p + 1]
@@ -299,15 +305,15 @@ def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, 
         l00 = l01 = l10 = l11 = 0.0
         b00 = b01 = b10 = b11 = 0.0
         for b in range(npd):
-            wy = wk[1, b]
-            dy = dwk[1, b]
+            wyb = wy[b]
+            dy = dwy[b]
             for a in range(npd):
                 if not (inside or (0 <= bx + a <= ncell[0] and 0 <= by + b <= ncell[1])):
                     continue  # off the grid: the cache pads it with zero weight
                 k = gw * (node0 + a + b * gx)
-                wgt = wk[0, a] * wy
-                g0 = dwk[0, a] * wy * inv_h
-                g1 = wk[0, a] * dy * inv_h
+                wgt = wx[a] * wyb
+                g0 = dwx[a] * wyb * inv_h
+                g1 = wx[a] * dy * inv_h
                 u0 = grid[k]
                 u1 = grid[k + 1]
                 sv0 += wgt * u0

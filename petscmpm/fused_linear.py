@@ -63,8 +63,9 @@ def p2g_linear(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_ki
             return p
         wx0, wx1 = 1.0 - xi, xi
         wy0, wy1 = 1.0 - eta, eta
-        mp, v0, v1, s00, s01, s10, s11, vol, b0, b1 = particle_loads(
-            p, mass, v, stress, vol0, F, gravity, body, has_body)
+        mp, v0, v1, s00, s01, s10, s11, vol = particle_loads(p, mass, v, stress, vol0, F)
+        b0 = gravity[0] + (body[2 * p] if has_body else 0.0)  # g + b
+        b1 = gravity[1] + (body[2 * p + 1] if has_body else 0.0)
         # nodes (a, b) in fused.p2g_2d's order; dN/dxi = -1, +1
         k = 7 * node0
         _p2g_node(out, k, wx0 * wy0, -1.0 * wy0 * inv_h, wx0 * -1.0 * inv_h, mp, v0, v1,
