@@ -11,9 +11,11 @@ the new model's own history initialised), gravity, boundary conditions, the exca
 the final time.  The typical use: stage 1 gravity loading with the implicit quasi-static
 stepper and a drained material, stage 2 explicit dynamics with the undrained one.
 
-An option counts as unused only if no stage reads it; a name no part of petscmpm knows is
-refused when the stage that carries it starts.  The summary holds the final state and
-``stages.<i>.{options, steps, wall_s, final_time}``.
+A restart (``-mpm_restart``) of a staged run continues the stage its checkpoint was
+written in (the checkpoint records it) and runs the later ones; earlier stages are not
+run again.  An option counts as unused only if no stage reads it; a name no part of
+petscmpm knows is refused when the stage that carries it starts.  The summary holds the
+final state and ``stages.<i>.{options, steps, wall_s, final_time}``.
 """
 
 from __future__ import annotations
@@ -61,7 +63,10 @@ def run_stages(reader, files, comm=None):
     db = reader.database
     base = dict(db.getAll())
     state, sim, stages = None, None, []
+    first = _restart_stage(base.get("mpm_restart", ""), len(files), comm)
     for i, path in enumerate(files):
+        if i < first:  # a restart continues the stage its checkpoint was written in
+            continue
         opts = read_options_file(path)
         for name in list(db.getAll()):  # back to the base options, then this stage's
             if name not in base:
@@ -82,8 +87,10 @@ def run_stages(reader, files, comm=None):
         sim.log(f"petscmpm: stage {i + 1}/{len(files)} ({os.path.basename(path)}) from "
                 f"t = {sim.time:.6g} s, step {sim.step_count}")
         steps0 = sim.step_count
+        sim.run_state["stage"] = i + 1  # kept by the checkpoints of this stage
         sim.run()
-        stages.append({"options": os.path.basename(path), "steps": sim.step_count - steps0,
+        stages.append({"stage": i + 1, "options": os.path.basename(path),
+                       "steps": sim.step_count - steps0,
                        "wall_s": wallclock.perf_counter() - t0, "final_time": sim.time,
                        "stepper": sim.stepper.name, "material": sim.material.name, "h": sim.h})
         if i < len(files) - 1:
@@ -91,11 +98,29 @@ def run_stages(reader, files, comm=None):
 
             state = checkpoint.collect(sim)  # on rank 0, which restores it to all
     summary = dict(sim.summary)
-    summary["stages"] = {str(i + 1): s for i, s in enumerate(stages)}
+    summary["stages"] = {str(s["stage"]): s for s in stages}
     if sim.summary_file and sim.mpi.rank == 0:
         with open(sim.summary_file, "w") as fh:
             json.dump(summary, fh, indent=2)
     return summary
+
+
+def _restart_stage(path, count, comm):
+    """The index (from 0) of the stage a restart from checkpoint ``path`` continues: the
+    one it was written in (earlier stages are not run again: their transitions, such as a
+    stage's excavation, happened before it).  0 without a restart.  Collective."""
+    if not path:
+        return 0
+    from petsc4py import PETSc
+
+    from petscmpm.io import checkpoint
+
+    mpi = (comm or PETSc.COMM_WORLD).tompi4py()
+    stage = int(checkpoint.run_scalars(path, mpi).get("stage", 1))
+    if not 1 <= stage <= count:
+        raise UserError(f"option -mpm_restart: value {path!r} is not allowed; it was written "
+                        f"in stage {stage} and this run has {count} stage(s)")
+    return stage - 1
 
 
 def main(argv=None) -> int:

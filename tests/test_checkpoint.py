@@ -135,6 +135,42 @@ def test_two_stage_slope_gravity_then_excavation_and_failure():
     assert all_true(ok and moved), (rc, out[-2000:], err[-2000:])
 
 
+def test_staged_restart_continues_the_checkpoints_stage():
+    # Claim: a restart of a staged run (options/scene_slope.opts: gravity loading, then the
+    # toe excavated) from a checkpoint written in stage 2 continues stage 2: stage 1 and
+    # the excavation at stage 2's start are not done again (the same 64 particles removed,
+    # not more), and the run ends bit for bit where the uninterrupted one does (same 2
+    # ranks).  Before the checkpoint recorded its stage, the restart ran stage 1 from the
+    # checkpoint and excavated the region a second time.
+    d = _dir()
+    base = ["mpiexec", "-n", "2", PYTHON, "-m", "petscmpm", "-options_file",
+            "options/scene_slope.opts"]
+    ends = {}
+    for name, extra in (("a", ["-mpm_checkpoint", os.path.join(d, "a"),
+                               "-mpm_checkpoint_interval", "300"]),
+                        ("b", ["-mpm_restart", os.path.join(d, "a-900.h5")])):
+        rc, out, err = run_child(base + extra + ["-mpm_summary", os.path.join(d, name + ".json"),
+                                                 "-mpm_output", os.path.join(d, name)],
+                                 timeout=600)
+        assert all_true(rc == 0), (rc, out[-1500:], err[-1500:])
+        if COMM.rank == 0:
+            import h5py
+
+            with open(os.path.join(d, name + ".json")) as fh:
+                s = json.load(fh)
+            with h5py.File(os.path.join(d, name + ".h5")) as f:
+                g = f["particles"][sorted(f["particles"])[-1]]
+                order = np.argsort(g["id"][...].ravel())
+                ends[name] = (s, g["points"][...][order], g["stress"][...][order])
+    ok = True
+    if COMM.rank == 0:
+        (sa, xa, ta), (sb, xb, tb) = ends["a"], ends["b"]
+        ok = (sa["excavation"]["particles"] == sb["excavation"]["particles"] == 64
+              and list(sb["stages"]) == ["2"] and sb["steps"] == sa["steps"]
+              and np.array_equal(xa, xb) and np.array_equal(ta, tb))
+    assert all_true(COMM.bcast(ok, root=0))
+
+
 def test_implicit_restart_is_bit_identical_without_preconditioner_reuse():
     # Claim: the implicit stepper continues bit for bit too, once the preconditioner keeps
     # no state between steps: GAMG by default reuses the interpolation it built at the

@@ -181,6 +181,23 @@ def read(path, mpi, option="mpm_restart"):
     return state
 
 
+def run_scalars(path, mpi):
+    """The run scalars (``run_state``: the stage it was written in, ...) of checkpoint
+    ``path`` on every rank, {} when it is not readable (``read`` then says why).
+    Collective."""
+    out = {}
+    if mpi.rank == 0:
+        try:
+            import h5py
+
+            with h5py.File(path, "r") as f:
+                out = {k: v.item() if hasattr(v, "item") else v
+                       for k, v in f["state"]["run"].attrs.items()}
+        except Exception:  # noqa: BLE001 - the full read reports it
+            out = {}
+    return mpi.bcast(out, root=0)
+
+
 def _read(path):
     import h5py
 
