@@ -45,18 +45,19 @@ def flat(a):
 
 
 @nb.njit(inline="always")
-def _weights(w1d, npd, fold, x, p, lo, inv_h, ncell, param, shared, wx, dwx, wy, dwy):
-    """1D weights and derivatives of particle p in both directions into wx, dwx, wy, dwy
-    (tensor.tensor_evaluate's first half; ``x`` flat; four arrays, not rows of one: a row
-    is a view, and its reference count costs a call a particle); returns the base nodes and
-    whether the whole stencil lies on the grid."""
-    row = 0 if shared else p
-    bx = w1d((x[2 * p] - lo[0]) * inv_h, ncell[0], param[row, 0], wx, dwx)
-    by = w1d((x[2 * p + 1] - lo[1]) * inv_h, ncell[1], param[row, 1], wy, dwy)
+def _weights(w1d, npd, fold, x0, x1, lo0, lo1, inv_h, nc0, nc1, p0, p1, wx, dwx, wy, dwy):
+    """1D weights and derivatives of the particle at (x0, x1) with shape parameters (p0,
+    p1) in both directions into wx, dwx, wy, dwy (tensor.tensor_evaluate's first half);
+    returns the base nodes and whether the whole stencil lies on the grid.  Scalars in,
+    and four arrays rather than rows of one: an inlined helper that takes arrays and
+    branches leaves numba's reference counting of them in the particle loop (NRT calls,
+    every live value spilled around them: uGIMP's P2G 1.3x slower, docs/performance.md)."""
+    bx = w1d((x0 - lo0) * inv_h, nc0, p0, wx, dwx)
+    by = w1d((x1 - lo1) * inv_h, nc1, p1, wy, dwy)
     if fold:
-        reflect(bx, ncell[0], wx, dwx)
-        reflect(by, ncell[1], wy, dwy)
-    inside = bx >= 0 and by >= 0 and bx + npd - 1 <= ncell[0] and by + npd - 1 <= ncell[1]
+        reflect(bx, nc0, wx, dwx)
+        reflect(by, nc1, wy, dwy)
+    inside = bx >= 0 and by >= 0 and bx + npd - 1 <= nc0 and by + npd - 1 <= nc1
     return bx, by, inside
 
 
@@ -86,6 +87,8 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
     inv_h = 1.0 / h
     lo0 = lo[0]  # in locals: a store to the grid array could alias them otherwise
     lo1 = lo[1]
+    nc0 = ncell[0]
+    nc1 = ncell[1]
     shared = param.shape[0] != n or n == 1
     has_body = body.shape[0] == 2 * n
     wx = np.empty(npd)
@@ -95,8 +98,9 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
     gx = gsize[0]
     span = (npd - 1) * (1 + gx)  # last node of the stencil relative to its first
     for p in range(n):
-        bx, by, inside = _weights(w1d, npd, fold, x, p, lo, inv_h, ncell, param, shared,
-                                  wx, dwx, wy, dwy)
+        r = 0 if shared else p
+        bx, by, inside = _weights(w1d, npd, fold, x[2 * p], x[2 * p + 1], lo0, lo1, inv_h,
+                                  nc0, nc1, param[r, 0], param[r, 1], wx, dwx, wy, dwy)
         node0 = (bx - gstart[0]) + (by - gstart[1]) * gx
         if inside and (node0 < 0 or node0 + span >= nloc):
             return p
@@ -121,13 +125,13 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
             # npd^2; the same sums to round-off)
             sx0 = sx1 = sx2 = sy0 = sy1 = sy2 = 0.0
             for a in range(npd):
-                if inside or 0 <= bx + a <= ncell[0]:  # off the grid: zero weight
+                if inside or 0 <= bx + a <= nc0:  # off the grid: zero weight
                     r0 = lo0 + h * (bx + a) - x0
                     sx0 += wx[a]
                     sx1 += wx[a] * r0
                     sx2 += wx[a] * r0 * r0
             for b in range(npd):
-                if inside or 0 <= by + b <= ncell[1]:
+                if inside or 0 <= by + b <= nc1:
                     r1 = lo1 + h * (by + b) - x1
                     sy0 += wy[b]
                     sy1 += wy[b] * r1
@@ -147,7 +151,7 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
             wyb = wy[b]
             dy = dwy[b]
             for a in range(npd):
-                if not (inside or (0 <= bx + a <= ncell[0] and 0 <= by + b <= ncell[1])):
+                if not (inside or (0 <= bx + a <= nc0 and 0 <= by + b <= nc1)):
                     continue  # off the grid: the cache pads it with zero weight
                 i = node0 + a + b * gx
                 if not inside and (i < 0 or i >= nloc):
@@ -285,6 +289,8 @@ def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, 
     inv_h = 1.0 / h
     lo0 = lo[0]
     lo1 = lo[1]
+    nc0 = ncell[0]
+    nc1 = ncell[1]
     shared = param.shape[0] != n or n == 1
     wx = np.empty(npd)
     dwx = np.empty(npd)
@@ -296,8 +302,9 @@ def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, 
     vmax = 0.0
     imax = 0
     for p in range(n):
-        bx, by, inside = _weights(w1d, npd, fold, x, p, lo, inv_h, ncell, param, shared,
-                                  wx, dwx, wy, dwy)
+        r = 0 if shared else p
+        bx, by, inside = _weights(w1d, npd, fold, x[2 * p], x[2 * p + 1], lo0, lo1, inv_h,
+                                  nc0, nc1, param[r, 0], param[r, 1], wx, dwx, wy, dwy)
         node0 = (bx - gstart[0]) + (by - gstart[1]) * gx
         x0 = x[2 * p]
         x1 = x[2 * p + 1]
@@ -308,7 +315,7 @@ def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, 
             wyb = wy[b]
             dy = dwy[b]
             for a in range(npd):
-                if not (inside or (0 <= bx + a <= ncell[0] and 0 <= by + b <= ncell[1])):
+                if not (inside or (0 <= bx + a <= nc0 and 0 <= by + b <= nc1)):
                     continue  # off the grid: the cache pads it with zero weight
                 k = gw * (node0 + a + b * gx)
                 wgt = wx[a] * wyb
