@@ -30,9 +30,12 @@ def gimp_weight(d, lp):
     return 0.0, 0.0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def gimp_1d(xr, ncell, lp, w, dw):
-    """Three nodes per direction cover the support when lp <= 1/2."""
+    """Three nodes per direction cover the support when lp <= 1/2.  Not inlined by numba
+    (LLVM inlines the call): numba's inlining of a function that takes arrays and
+    branches leaves reference counting in the caller's particle loop (the fused uGIMP P2G
+    16 % slower, docs/performance.md)."""
     base = int(math.floor(xr - lp))
     for k in range(3):
         wk, dk = gimp_weight(xr - (base + k), lp)
