@@ -16,10 +16,11 @@ A per-shape wrapper binds the 1D kernel as a compile-time constant (numba caches
 module-level kernel once; a function passed as an argument would not be cached).
 
 Every per-particle and per-node array is passed flat (``a.reshape(-1)``, row p at
-a[width * p:]): indexed as a[p, k], numba keeps each 2D array's run-time row stride in a
-register, and with the eight or more arrays of a G2P that carries the material update the
-loop spills; flat, the row width is a compile-time constant (the fused linear-elastic G2P
-1.9x faster on AMD EPYC, docs/performance.md).
+a[width * p:]): the row width is then a compile-time constant instead of a run-time stride
+(one register per array, and a G2P that also updates the material touches nine).  The
+helpers are written so that numba's reference counting stays out of the particle loops
+(an inlined helper that takes arrays and branches leaves an NRT call pair a particle:
+``particle_loads``, ``_weights``; docs/performance.md, session 14).
 """
 
 from __future__ import annotations
