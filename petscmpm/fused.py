@@ -65,14 +65,15 @@ def _weights(w1d, npd, fold, x0, x1, lo0, lo1, inv_h, nc0, nc1, p0, p1, wx, dwx,
 @nb.njit(inline="always")
 def particle_loads(p, mass, v, stress, vol0, F):
     """What a 2D P2G reads of particle p, into locals (a store to the grid array could
-    alias them otherwise): m, v, sigma and V = det F V^0 (flat arrays).  Branch-free: a
+    alias them otherwise): m, v, sigma, V = det F V^0 and det F (flat arrays).  Branch-free: a
     branch in an inlined helper that takes arrays leaves numba's reference counting of
     them in the loop (an NRT_incref/decref call pair a particle, and every live value
     spilled around it: the linear P2G 2x slower, docs/performance.md)."""
     q = 4 * p
-    vol = vol0[p] * (F[q] * F[q + 3] - F[q + 1] * F[q + 2])  # V_p = det F_p V_p^0
+    J = F[q] * F[q + 3] - F[q + 1] * F[q + 2]
+    vol = vol0[p] * J  # V_p = det F_p V_p^0
     return (mass[p], v[2 * p], v[2 * p + 1], stress[q], stress[q + 1], stress[q + 2],
-            stress[q + 3], vol)
+            stress[q + 3], vol, J)
 
 
 @nb.njit(inline="always")
@@ -82,7 +83,7 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
     kernel ``w1d`` evaluated on the way; ``affine`` None (no affine momentum part) or the
     particles' B_p, C_p or L_p of ``affine_kind``; ``out`` the nodes' [m, m v, f_int,
     f_ext].  Every per-particle and per-node array is flat (module docstring).  Returns
-    the first stray particle or -1."""
+    the first stray particle or -1, and the largest det F_p (at least 1)."""
     n = mass.shape[0]
     nloc = out.shape[0] // 7
     inv_h = 1.0 / h
@@ -98,14 +99,16 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
     dwy = np.empty(npd)
     gx = gsize[0]
     span = (npd - 1) * (1 + gx)  # last node of the stencil relative to its first
+    jmax = 1.0
     for p in range(n):
         r = 0 if shared else p
         bx, by, inside = _weights(w1d, npd, fold, x[2 * p], x[2 * p + 1], lo0, lo1, inv_h,
                                   nc0, nc1, param[r, 0], param[r, 1], wx, dwx, wy, dwy)
         node0 = (bx - gstart[0]) + (by - gstart[1]) * gx
         if inside and (node0 < 0 or node0 + span >= nloc):
-            return p
-        mp, v0, v1, s00, s01, s10, s11, vol = particle_loads(p, mass, v, stress, vol0, F)
+            return p, jmax
+        mp, v0, v1, s00, s01, s10, s11, vol, J = particle_loads(p, mass, v, stress, vol0, F)
+        jmax = max(jmax, J)  # the largest dilation (the explicit steppers' wave speed)
         b0 = gravity[0] + (body[2 * p] if has_body else 0.0)  # g + b
         b1 = gravity[1] + (body[2 * p + 1] if has_body else 0.0)
         c00 = c01 = c10 = c11 = 0.0
@@ -156,7 +159,7 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
                     continue  # off the grid: the cache pads it with zero weight
                 i = node0 + a + b * gx
                 if not inside and (i < 0 or i >= nloc):
-                    return p
+                    return p, jmax
                 wgt = wx[a] * wyb
                 g0 = dwx[a] * wyb * inv_h
                 g1 = wx[a] * dy * inv_h
@@ -181,7 +184,7 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
                 if has_body:  # else f_ext = m_i g on the grid (transfer.p2g)
                     out[k + 5] += wgt * mp * b0
                     out[k + 6] += wgt * mp * b1
-    return -1
+    return -1, jmax
 
 
 @nb.njit(inline="always")

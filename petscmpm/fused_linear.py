@@ -47,7 +47,8 @@ def _p2g_node(out, k, wgt, g0, g1, mp, v0, v1, vol, s00, s01, s10, s11, has_body
 def p2g_linear(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kind, vol0, F,
                stress, body, gravity, out):
     """fused.p2g_linear without an affine part: P2G of [m, m v, f_int, f_ext] (flat arrays,
-    7 values a node) with the linear hats.  Returns the first stray particle or -1."""
+    7 values a node) with the linear hats.  Returns the first stray particle or -1 and
+    the largest det F_p."""
     n = mass.shape[0]
     nloc = out.shape[0] // 7
     inv_h = 1.0 / h
@@ -55,15 +56,17 @@ def p2g_linear(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_ki
     lo1 = lo[1]
     has_body = body.shape[0] == 2 * n
     gx = gsize[0]
+    jmax = 1.0
     for p in range(n):
         bx, xi = _base((x[2 * p] - lo0) * inv_h, ncell[0])
         by, eta = _base((x[2 * p + 1] - lo1) * inv_h, ncell[1])
         node0 = (bx - gstart[0]) + (by - gstart[1]) * gx
         if node0 < 0 or node0 + 1 + gx >= nloc:
-            return p
+            return p, jmax
         wx0, wx1 = 1.0 - xi, xi
         wy0, wy1 = 1.0 - eta, eta
-        mp, v0, v1, s00, s01, s10, s11, vol = particle_loads(p, mass, v, stress, vol0, F)
+        mp, v0, v1, s00, s01, s10, s11, vol, J = particle_loads(p, mass, v, stress, vol0, F)
+        jmax = max(jmax, J)  # the largest dilation (the explicit steppers' wave speed)
         b0 = gravity[0] + (body[2 * p] if has_body else 0.0)  # g + b
         b1 = gravity[1] + (body[2 * p + 1] if has_body else 0.0)
         # nodes (a, b) in fused.p2g_2d's order; dN/dxi = -1, +1
@@ -77,7 +80,7 @@ def p2g_linear(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_ki
                   v1, vol, s00, s01, s10, s11, has_body, b0, b1)
         _p2g_node(out, k + 7, wx1 * wy1, 1.0 * wy1 * inv_h, wx1 * 1.0 * inv_h, mp,
                   v0, v1, vol, s00, s01, s10, s11, has_body, b0, b1)
-    return -1
+    return -1, jmax
 
 
 @nb.njit(inline="always")

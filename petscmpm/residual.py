@@ -59,6 +59,7 @@ class ResidualAssembly:
         self.fields = int(fields)
         self.da = grid.dm_with_dof(self.dof * self.fields)
         self.gravity = np.asarray(gravity, dtype=float)
+        self.jmax = 1.0  # this rank's largest det F_p of the last P2G (at least 1)
         self.loc = self.da.createLocalVec()
         self.glob = self.da.createGlobalVec()
         # one rank: the ghosted local layout is the global one (no ghost nodes), so P2G
@@ -107,7 +108,7 @@ class ResidualAssembly:
                 fv["F"] = F
             vecs = self._gather_vectors(particles, fv)
             g = self.grid
-            stray = transfer.p2g(cache.idx, cache.w, cache.gw, fv["mass"], vecs,
+            stray, self.jmax = transfer.p2g(cache.idx, cache.w, cache.gw, fv["mass"], vecs,
                                  self.no_affine if affine is None else affine,
                                  transfer.AFFINE_NONE if affine is None else affine_kind,
                                  fv["x"], g.lo, g.h, g.ghost_start, g.ghost_size, fv["vol0"],
@@ -133,7 +134,8 @@ class ResidualAssembly:
             fv = dict(zip(names, views, strict=True))
             g = self.grid
             fv = {k: fused.flat(a) for k, a in fv.items()}
-            stray = kernel(fv["x"], g.lo, g.h, g.ncells_array, g.ghost_start, g.ghost_size,
+            stray, self.jmax = kernel(fv["x"], g.lo, g.h, g.ncells_array, g.ghost_start,
+                                      g.ghost_size,
                            param, fv["mass"], fv["v"],
                            None if affine is None else fused.flat(affine),
                            transfer.AFFINE_NONE if affine is None else affine_kind,

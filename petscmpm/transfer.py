@@ -69,7 +69,7 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
     hoop stresses ``szz`` (n, 1): V_p = V_p^0 det F r_p / R_p and f^int_r,i -= V_p
     sigma_tt w_ip / rbar_p, rbar_p = sum_i w_ip r_i; plane runs pass (0, 1) arrays.
     Returns the first particle touching a node outside ``out`` (it is skipped: a particle
-    the migration did not bring home), or -1.
+    the migration did not bring home), or -1, and the largest det F_p (at least 1).
     """
     n, nn = w.shape
     nloc = out.shape[0]
@@ -83,9 +83,13 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
     ba = np.empty(dim)
     r = np.empty(dim)
     C = np.zeros(dim * dim)
+    jmax = 1.0
     for p in range(n):
         mp = mass[p, 0]
-        vol = vol0[p, 0] * det(F[p], dim)
+        J = det(F[p], dim)
+        vol = vol0[p, 0] * J
+        if J > jmax:  # the largest dilation: the explicit steppers' wave speed
+            jmax = J
         hoop_force = 0.0
         if hoop:
             vol *= x[p, 0] / r0[p, 0]  # hoop stretch F_tt = r / R
@@ -106,7 +110,7 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
             ba[a] = gravity[a] + (body[p, a] if has_body else 0.0)
         for k in range(nn):
             if idx[p, k] < 0 or idx[p, k] >= nloc:
-                return p
+                return p, jmax
         for k in range(nn):
             wk = w[p, k]
             i = idx[p, k]
@@ -137,7 +141,7 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
                         out[i, o_fe + a] += wk * mp * ba[a]
                 if hoop:
                     out[i, o_fi] -= hoop_force * wk
-    return -1
+    return -1, jmax
 
 
 @nb.njit(cache=True)

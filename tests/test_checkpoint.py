@@ -147,8 +147,12 @@ def test_staged_restart_continues_the_checkpoints_stage():
             "options/scene_slope.opts"]
     ends = {}
     for name, extra in (("a", ["-mpm_checkpoint", os.path.join(d, "a"),
-                               "-mpm_checkpoint_interval", "300"]),
-                        ("b", ["-mpm_restart", os.path.join(d, "a-900.h5")])):
+                               "-mpm_checkpoint_interval", "300"]), ("b", None)):
+        if extra is None:  # the older of the two kept: written in stage 2, before the end
+            kept = COMM.bcast(sorted((int(f[2:-3]), f) for f in os.listdir(d)
+                                     if f.startswith("a-") and f.endswith(".h5"))
+                              if COMM.rank == 0 else None, root=0)
+            extra = ["-mpm_restart", os.path.join(d, kept[0][1])]
         rc, out, err = run_child(base + extra + ["-mpm_summary", os.path.join(d, name + ".json"),
                                                  "-mpm_output", os.path.join(d, name)],
                                  timeout=600)

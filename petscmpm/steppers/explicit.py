@@ -230,6 +230,16 @@ class Scratch:
         return self._a[:n]
 
 
+def current_dilation(sim):
+    """max(1, max_p det F_p) over all ranks (the in-plane det F).  Collective."""
+    from mpi4py import MPI
+
+    with sim.particles.access("F") as F:
+        J = F[:, 0] if F.shape[1] == 1 else F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2]
+        local = float(J.max(initial=1.0))
+    return max(1.0, sim.mpi.allreduce(local, op=MPI.MAX))
+
+
 def _fused_material(material, shape_name, apic):
     """The run's one plane-strain linear-elastic material (a scene's single body's) that
     the fused G2P updates in its own pass, or None.  Only the linear hat's G2P without
@@ -308,6 +318,7 @@ class ExplicitStepper:
         self._fused_l = False
         self.tmp = Scratch(dim)
         self.vmax = 0.0
+        self.dilation = None  # max_p det F_p (>= 1) of the last step: wave_speed
         self.external_work = 0.0  # this rank's share, summed in energies()
         self.started = False
         self.fused_option = reader.get("mpm_fused_kernels")
@@ -359,11 +370,21 @@ class ExplicitStepper:
         """Omega_s of the scheme: dt_crit = Omega_s h / (2 c) for lumped linear elements."""
         return 2.0
 
+    def wave_speed(self, sim):
+        """The largest P-wave speed of the current state: the material's undeformed
+        sqrt((lambda + 2 mu)/rho_0) times sqrt(J_max), J_max = max_p det F_p >= 1 over all
+        ranks at the last P2G (rho = rho_0 / J: a dilated particle is lighter for the same
+        moduli; with rho_0 alone a debris particle dilated 57-fold at Sainte-Monique ran at
+        Courant number 3 and diverged, docs/sainte_monique.md)."""
+        return sim.material.wave_speed() * math.sqrt(self.dilation or 1.0)
+
     def stable_dt(self, sim):
-        speed = sim.material.wave_speed() + (self.vmax if self.cfl_velocity else 0.0)
+        speed = self.wave_speed(sim) + (self.vmax if self.cfl_velocity else 0.0)
         return self.cfl * 0.5 * self.stability_limit() * sim.grid.h / speed
 
     def next_dt(self, sim, remaining):
+        if self.dilation is None:  # the first step of a run: J_max of the initial state
+            self.dilation = current_dilation(sim)
         dt = self.fixed_dt if self.fixed_dt > 0 else self.stable_dt(sim)
         if dt >= remaining * (1 - 1e-12):
             return remaining
@@ -626,7 +647,8 @@ class ExplicitStepper:
     def checkpoint_state(self):
         """What the next step depends on beyond the particle fields (checkpoints)."""
         state = {"stepper": self.name, "vmax": self.vmax, "external_work": self.external_work,
-                 "started": int(self.started)}
+                 "started": int(self.started),
+                 "dilation": self.dilation or 0.0}  # 0: not known yet
         for c in self.couplings_list:
             state.update(c.state())
         return state
@@ -642,6 +664,8 @@ class ExplicitStepper:
         if states[0].get("stepper") == self.name:
             self.vmax = float(states[0]["vmax"])
             self.started = bool(states[0]["started"])
+            j = float(states[0].get("dilation", 0.0))  # 0 (not known, older files): from F
+            self.dilation = j if j > 0 else None
 
     # --------------------------------------------------------------- checks
     def _check(self, sim, dt, step, time, bad, vmax, imax, bad_stress):
@@ -654,9 +678,11 @@ class ExplicitStepper:
                                   f"at step {step}, t = {time + dt:.6g} s")
         with sim.particles.access("id") as ids:
             fast_id = int(ids[imax, 0]) if ids.shape[0] else -1
-        vmax_all, fast = max(mpi.allgather((vmax, fast_id)))
+        every = mpi.allgather((vmax, fast_id, sim.assembly.jmax))
+        vmax_all, fast = max(r[:2] for r in every)
         self.vmax = vmax_all
-        courant = dt * (sim.material.wave_speed() + vmax_all) / sim.grid.h
+        self.dilation = max(1.0, max(r[2] for r in every))
+        courant = dt * (self.wave_speed(sim) + vmax_all) / sim.grid.h
         limit = 0.5 * self.stability_limit()
         if courant > limit and not self.forced():
             raise BlowUpError(f"CFL violated: dt (c + |v|)/h = {courant:.3g} > {limit:.4g} at "
