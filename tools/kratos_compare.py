@@ -63,7 +63,7 @@ def _roller(part, constrained):
                            "value": [0.0, 0.0, 0.0], "interval": [0.0, "End"]}}
 
 
-KRATOS_DRIVER = r'''
+DRIVER_HEAD = r'''
 import json, sys, time
 import KratosMultiphysics as KM
 import KratosMultiphysics.MPMApplication as MPM
@@ -80,6 +80,9 @@ with open("ProjectParameters.json") as fh:
 model = KM.Model()
 sim = Timed(model, params)
 sim.Run()
+'''
+
+KRATOS_DRIVER = DRIVER_HEAD + r'''
 mp = model.GetModelPart("MPM_Material")
 n = 0
 uy = 0.0
@@ -93,38 +96,47 @@ print("KRATOS_RESULT " + json.dumps({"particles": n, "loop_s": sim.t_loop,
 
 
 def run_kratos(python, n, steps, work):
-    h = 1.0 / n
-    dt = time_step(h)
-    with open(os.path.join(work, "block_Body.mdpa"), "w") as fh:
-        fh.write(_quads(n, "Parts_block", "MPMUpdatedLagrangian2D4N"))
-    with open(os.path.join(work, "block_Grid.mdpa"), "w") as fh:
-        fh.write(_quads(n, "Parts_grid", "Element2D4N"))
+    dt = time_step(1.0 / n)
+    for name, part, element in (("block_Body", "Parts_block", "MPMUpdatedLagrangian2D4N"),
+                                ("block_Grid", "Parts_grid", "Element2D4N")):
+        with open(os.path.join(work, name + ".mdpa"), "w") as fh:
+            fh.write(_quads(n, part, element))
+    solver = {"solver_type": "Dynamic", "time_integration_method": "explicit",
+              "scheme_type": "forward_euler", "stress_update": "usl", "compressible": False,
+              "time_stepping": {"time_step": dt}}
+    return _run_case(python, work, n, "block", E, solver, steps * dt * 0.999999,
+                     {"xfaces": [True, False, True], "yfaces": [False, True, True]},
+                     KRATOS_DRIVER)
+
+
+def _run_case(python, work, n, name, young, solver, end_time, rollers, driver):
+    """Write the Kratos case ``name`` (its meshes name_Body / name_Grid already in
+    ``work``): linear elastic plane strain, 4 points an element, gravity, ``rollers``
+    (face node set -> constrained components), then run ``driver``."""
     materials = {"properties": [{
-        "model_part_name": "Initial_MPM_Material.Parts_block", "properties_id": 1,
+        "model_part_name": f"Initial_MPM_Material.Parts_{name}", "properties_id": 1,
         "Material": {"constitutive_law": {"name": "LinearElasticIsotropicPlaneStrain2DLaw"},
                      "Variables": {"THICKNESS": 1.0, "PARTICLES_PER_ELEMENT": 4,
-                                   "DENSITY": RHO, "YOUNG_MODULUS": E, "POISSON_RATIO": NU},
+                                   "DENSITY": RHO, "YOUNG_MODULUS": young,
+                                   "POISSON_RATIO": NU},
                      "Tables": {}}}]}
     with open(os.path.join(work, "materials.json"), "w") as fh:
         json.dump(materials, fh)
     params = {
-        "problem_data": {"problem_name": "block", "parallel_type": "OpenMP",
-                         "echo_level": 0, "start_time": 0.0, "end_time": steps * dt * 0.999999},
+        "problem_data": {"problem_name": name, "parallel_type": "OpenMP",
+                         "echo_level": 0, "start_time": 0.0, "end_time": end_time},
         "solver_settings": {
-            "solver_type": "Dynamic", "model_part_name": "MPM_Material", "domain_size": 2,
-            "echo_level": 0, "analysis_type": "linear", "time_integration_method": "explicit",
-            "scheme_type": "forward_euler", "stress_update": "usl", "compressible": False,
-            "model_import_settings": {"input_type": "mdpa", "input_filename": "block_Body"},
+            **solver, "model_part_name": "MPM_Material", "domain_size": 2,
+            "echo_level": 0, "analysis_type": "linear",
+            "model_import_settings": {"input_type": "mdpa", "input_filename": f"{name}_Body"},
             "material_import_settings": {"materials_filename": "materials.json"},
-            "time_stepping": {"time_step": dt},
-            "problem_domain_sub_model_part_list": ["Parts_block", "Parts_grid"],
-            "processes_sub_model_part_list": ["xfaces", "yfaces"],
+            "problem_domain_sub_model_part_list": [f"Parts_{name}", "Parts_grid"],
+            "processes_sub_model_part_list": list(rollers),
             "grid_model_import_settings": {"input_type": "mdpa",
-                                           "input_filename": "block_Grid"},
+                                           "input_filename": f"{name}_Grid"},
             "pressure_dofs": False},
         "processes": {
-            "constraints_process_list": [_roller("xfaces", [True, False, True]),
-                                         _roller("yfaces", [False, True, True])],
+            "constraints_process_list": [_roller(f, c) for f, c in rollers.items()],
             "loads_process_list": [],
             "list_other_processes": [],
             "gravity": [{"python_module": "assign_gravity_to_material_point_process",
@@ -136,7 +148,7 @@ def run_kratos(python, n, steps, work):
     with open(os.path.join(work, "ProjectParameters.json"), "w") as fh:
         json.dump(params, fh, indent=1)
     with open(os.path.join(work, "driver.py"), "w") as fh:
-        fh.write(KRATOS_DRIVER)
+        fh.write(driver)
     return _run_driver(python, work, n)
 
 
@@ -181,23 +193,7 @@ def run_petscmpm(n, steps, work):
 
 COLUMN_W, COLUMN_E = 0.125, 1e7
 
-KRATOS_COLUMN_DRIVER = r'''
-import json, time
-import KratosMultiphysics as KM
-import KratosMultiphysics.MPMApplication as MPM
-from KratosMultiphysics.MPMApplication.mpm_analysis import MpmAnalysis
-
-class Timed(MpmAnalysis):
-    def RunSolutionLoop(self):
-        self.t_loop = time.perf_counter()
-        super().RunSolutionLoop()
-        self.t_loop = time.perf_counter() - self.t_loop
-
-with open("ProjectParameters.json") as fh:
-    params = KM.Parameters(fh.read())
-model = KM.Model()
-sim = Timed(model, params)
-sim.Run()
+KRATOS_COLUMN_DRIVER = DRIVER_HEAD + r'''
 mp = model.GetModelPart("MPM_Material")
 info = mp.ProcessInfo
 RHO, G, H = %(rho)r, %(g)r, 1.0
@@ -226,45 +222,10 @@ def run_kratos_column(python, n, work):
         with open(os.path.join(work, name + ".mdpa"), "w") as fh:
             fh.write(_rect(nx, n, h, part, element,
                            {"xfaces": lambda i, j: i in (0, nx), "base": lambda i, j: j == 0}))
-    materials = {"properties": [{
-        "model_part_name": "Initial_MPM_Material.Parts_column", "properties_id": 1,
-        "Material": {"constitutive_law": {"name": "LinearElasticIsotropicPlaneStrain2DLaw"},
-                     "Variables": {"THICKNESS": 1.0, "PARTICLES_PER_ELEMENT": 4,
-                                   "DENSITY": RHO, "YOUNG_MODULUS": COLUMN_E,
-                                   "POISSON_RATIO": NU},
-                     "Tables": {}}}]}
-    with open(os.path.join(work, "materials.json"), "w") as fh:
-        json.dump(materials, fh)
-    params = {
-        "problem_data": {"problem_name": "column", "parallel_type": "OpenMP",
-                         "echo_level": 0, "start_time": 0.0, "end_time": 1.0},
-        "solver_settings": {
-            "solver_type": "Static", "model_part_name": "MPM_Material", "domain_size": 2,
-            "echo_level": 0, "analysis_type": "linear", "compressible": True,
-            "model_import_settings": {"input_type": "mdpa", "input_filename": "column_Body"},
-            "material_import_settings": {"materials_filename": "materials.json"},
-            "time_stepping": {"time_step": 1.0},
-            "problem_domain_sub_model_part_list": ["Parts_column", "Parts_grid"],
-            "processes_sub_model_part_list": ["xfaces", "base"],
-            "grid_model_import_settings": {"input_type": "mdpa",
-                                           "input_filename": "column_Grid"},
-            "pressure_dofs": False},
-        "processes": {
-            "constraints_process_list": [_roller("xfaces", [True, False, True]),
-                                         _roller("base", [False, True, True])],
-            "loads_process_list": [],
-            "list_other_processes": [],
-            "gravity": [{"python_module": "assign_gravity_to_material_point_process",
-                         "kratos_module": "KratosMultiphysics.MPMApplication",
-                         "Parameters": {"model_part_name": "MPM_Material",
-                                        "variable_name": "MP_VOLUME_ACCELERATION",
-                                        "modulus": G, "direction": [0.0, -1.0, 0.0]}}]},
-        "output_processes": {}}
-    with open(os.path.join(work, "ProjectParameters.json"), "w") as fh:
-        json.dump(params, fh, indent=1)
-    with open(os.path.join(work, "driver.py"), "w") as fh:
-        fh.write(KRATOS_COLUMN_DRIVER % {"rho": RHO, "g": G})
-    return _run_driver(python, work, n)
+    solver = {"solver_type": "Static", "compressible": True, "time_stepping": {"time_step": 1.0}}
+    return _run_case(python, work, n, "column", COLUMN_E, solver, 1.0,
+                     {"xfaces": [True, False, True], "base": [False, True, True]},
+                     KRATOS_COLUMN_DRIVER % {"rho": RHO, "g": G})
 
 
 def _rect(nx, ny, h, name, element, faces):
