@@ -9,9 +9,7 @@ CASE = ["-options_file", "options/mms_vibration_1d.opts", "-mpm_monitor", "0"]
 
 
 def _run(extra, ranks=1):
-    """petscmpm with the 1D vibration's options and ``extra`` (or ``extra`` alone when it
-    names its own options file)."""
-    cmd = [PYTHON, "-m", "petscmpm", *(CASE if extra[:1] != ["-options_file"] else []), *extra]
+    cmd = [PYTHON, "-m", "petscmpm", *CASE, *extra]
     if ranks > 1:
         cmd = ["mpiexec", "-n", str(ranks), *cmd]
     return run_child(cmd)
@@ -47,11 +45,9 @@ def _assert_one_error_line(rc, out, err, expect):
      "option -mpm_projection: value 'imls' is not allowed with -mpm_stepper genalpha"),
     (["-mms_amplitude", "0", "-mpm_gravity", "-1000", "-mpm_bc_xmin", "free"], 2,
      "left the grid at step"),
-    # linear MPM inverts a particle of the vortex (J < 0) while velocities stay finite (the
-    # 1D vibration with XPIC at A = 0.1 did so until the time step followed the current
-    # density; it now runs through)
-    (["-options_file", "options/mms_vortex.opts", "-mpm_shape", "linear", "-mpm_monitor", "0"],
-     2, "has a non-finite stress (J <= 0?) at step"),
+    # linear MPM + XPIC at A = 0.1 inverts a particle (J < 0) while velocities stay finite
+    (["-mms_amplitude", "0.1", "-mpm_h", "0.03125", "-mpm_velocity_update", "xpic"], 2,
+     "has a non-finite stress (J <= 0?) at step"),
 ])
 def test_bad_input_gives_one_named_line_and_no_traceback(extra, ranks, expect):
     # Claim: every such run stops with exit code 1 and exactly one 'petscmpm: error:' line

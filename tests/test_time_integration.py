@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from mpmtest import COMM, all_true, read_opts_file, run_case
+from mpmtest import COMM, all_true, make_sim, read_opts_file, run_case
 from petsc4py import PETSc
 
 from petscmpm.steppers.genalpha_params import genalpha_parameters, spectral_radius
@@ -161,3 +161,26 @@ def test_every_scheme_gives_the_same_fields_on_1_and_2_ranks(extra):
             worst = max(worst, np.abs(f1[k] - f2[k]).max() / np.abs(f1[k]).max())
     worst = COMM.bcast(worst)
     assert all_true(worst < 1e-12 and migrated > 0), (worst, migrated)
+
+
+def test_cfl_on_the_current_density_follows_the_largest_dilation():
+    # Claim (theory.md, "Time step"): -mpm_cfl_density current takes the wave speed on the
+    # current density, c sqrt(J_max) with J_max = max_p det F_p over all ranks; one particle
+    # of an elastic block stretched to J = 4 (on whichever rank holds it) halves the CFL
+    # time step (sqrt(4) = 2 is a multiple of the 1/1024 rounding: exact); the initial
+    # density (the default) ignores it.
+    base = {"mpm_case": "elastic_block", "mpm_dim": 2, "mpm_h": 0.05, "mpm_max_steps": 1,
+            "mpm_cfl_velocity": "false", "block_velocity": 0}
+    steps = {}
+    for density in ("initial", "current"):
+        sim = make_sim({**base, "mpm_cfl_density": density})
+        dt0 = sim.stepper.stable_dt(sim)
+        with sim.particles.access("F", "id") as (F, ids):
+            F[ids[:, 0] == 7, 0] = 4.0  # F = diag(4, 1): J = 4
+        if density == "current":
+            from petscmpm.steppers.explicit import current_dilation
+
+            sim.stepper.dilation = current_dilation(sim)
+        steps[density] = (dt0, sim.stepper.stable_dt(sim))
+    (i0, i1), (c0, c1) = steps["initial"], steps["current"]
+    assert all_true(i0 == i1 == c0 and c1 == 0.5 * c0), steps

@@ -36,6 +36,11 @@ OPTIONS = (
            minimum=0.0, maximum=1.0, strict_min=True),
     Option("mpm_cfl_velocity", "bool", True,
            "add the largest particle speed to the wave speed in the CFL time step"),
+    Option("mpm_cfl_density", "choice", "initial",
+           "density in the wave speed of the time step and of its check: initial (rho_0: "
+           "c = sqrt((lambda + 2 mu)/rho_0), the seed's) or current (rho_0/J: c sqrt(J_max), "
+           "J_max = max det F; stable where particles dilate, e.g. torn debris)",
+           choices=("initial", "current")),
     Option("mpm_scheme", "choice", "usl", "stress-update order", choices=("usl", "usf", "musl")),
     Option("mpm_velocity_update", "choice", "flip", "particle velocity update (explicit)",
            choices=("flip", "pic", "blend", "apic", "xpic")),
@@ -273,6 +278,7 @@ class ExplicitStepper:
         # a fixed step leaves the Courant number meaningless: unread, it is an error
         self.cfl = reader.get("mpm_cfl") if self.fixed_dt <= 0 else None
         self.cfl_velocity = reader.get("mpm_cfl_velocity") if self.fixed_dt <= 0 else False
+        self.cfl_density = reader.get("mpm_cfl_density")
         self.scheme = reader.get("mpm_scheme")
         self.damping = reader.get("mpm_damping")
         self.local_damping = reader.get("mpm_local_damping")
@@ -371,20 +377,27 @@ class ExplicitStepper:
         return 2.0
 
     def wave_speed(self, sim):
-        """The largest P-wave speed of the current state: the material's undeformed
-        sqrt((lambda + 2 mu)/rho_0) times sqrt(J_max), J_max = max_p det F_p >= 1 over all
-        ranks at the last P2G (rho = rho_0 / J: a dilated particle is lighter for the same
-        moduli; with rho_0 alone a debris particle dilated 57-fold at Sainte-Monique ran at
-        Courant number 3 and diverged, docs/sainte_monique.md)."""
-        return sim.material.wave_speed() * math.sqrt(self.dilation or 1.0)
+        """The P-wave speed of the time step and of its check: the material's undeformed
+        sqrt((lambda + 2 mu)/rho_0), or (-mpm_cfl_density current) that times sqrt(J_max),
+        J_max = max_p det F_p >= 1 over all ranks at the last P2G (rho = rho_0 / J: a
+        dilated particle is lighter for the same moduli; with rho_0 a debris particle
+        dilated 57-fold at Sainte-Monique ran at Courant number 3 and diverged,
+        docs/sainte_monique.md).  sqrt(J_max) is rounded up to a multiple of 1/1024 above
+        1 (at most 0.1 % on the time step), so that det F's round-off differences between
+        rank layouts leave the time steps alike."""
+        c = sim.material.wave_speed()
+        if self.cfl_density == "initial":
+            return c
+        root = math.sqrt(self.dilation or 1.0)
+        return c * (1.0 + max(0.0, math.ceil((root - 1.0) * 1024.0 - 1e-6)) / 1024.0)
 
     def stable_dt(self, sim):
         speed = self.wave_speed(sim) + (self.vmax if self.cfl_velocity else 0.0)
         return self.cfl * 0.5 * self.stability_limit() * sim.grid.h / speed
 
     def next_dt(self, sim, remaining):
-        if self.dilation is None:  # the first step of a run: J_max of the initial state
-            self.dilation = current_dilation(sim)
+        if self.dilation is None and self.cfl_density == "current":  # a run's first step
+            self.dilation = current_dilation(sim)  # J_max of the initial state
         dt = self.fixed_dt if self.fixed_dt > 0 else self.stable_dt(sim)
         if dt >= remaining * (1 - 1e-12):
             return remaining
