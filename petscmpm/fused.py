@@ -434,7 +434,8 @@ def g2p_bspline3(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L
 def kernels(shape_name, affine):
     """The (P2G, G2P) pair of a tensor-product shape, or None for other shapes; the linear
     hat's kernels with the weights in registers (petscmpm.fused_linear) where they apply:
-    P2G without an affine part (``affine`` False), G2P without B_p (the stepper picks)."""
+    P2G without an affine part (``affine`` False); its G2P hands a run with B_p to the
+    generic kernel itself."""
     base = {"cpgimp_stretch": "cpgimp"}.get(shape_name, shape_name)
     if base not in ("linear", "ugimp", "cpgimp", "bspline2", "bspline3"):
         return None
