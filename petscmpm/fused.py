@@ -432,11 +432,16 @@ def g2p_bspline3(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L
 
 
 def kernels(shape_name, affine):
-    """The (P2G, G2P) pair of a tensor-product shape, or None for other shapes; the linear
+    """The (P2G, G2P) pair of a tensor-product shape or CPDI1 (without an affine part), or
+    None for other shapes; the linear
     hat's kernels with the weights in registers (petscmpm.fused_linear) where they apply:
     P2G without an affine part (``affine`` False); its G2P hands a run with B_p to the
     generic kernel itself."""
     base = {"cpgimp_stretch": "cpgimp"}.get(shape_name, shape_name)
+    if base == "cpdi1":  # the corner weights from the half vectors (petscmpm.fused_cpdi)
+        from petscmpm import fused_cpdi
+
+        return None if affine else (fused_cpdi.p2g_cpdi1, fused_cpdi.g2p_cpdi1)
     if base not in ("linear", "ugimp", "cpgimp", "bspline2", "bspline3"):
         return None
     p2g, g2p = globals()[f"p2g_{base}"], globals()[f"g2p_{base}"]

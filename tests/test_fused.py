@@ -41,7 +41,8 @@ CASES = [("linear", "flip", DISKS), ("linear", "apic", DISKS), ("ugimp", "blend"
          ("bspline2", "apic", DISKS), ("bspline3", "pic", DISKS), ("cpgimp", "flip", DISKS),
          ("ugimp", "flip", COLUMN), ("bspline2", "apic", COLUMN), ("cpgimp_stretch", "flip",
                                                                      COLUMN),
-         ("bspline2", "apic", NEO_DISKS), ("linear", "flip", NEO_DISKS)]
+         ("bspline2", "apic", NEO_DISKS), ("linear", "flip", NEO_DISKS),
+         ("cpdi1", "flip", DISKS), ("cpdi1", "blend", COLUMN), ("cpdi1", "pic", NEO_DISKS)]
 
 
 @pytest.mark.parametrize("shape,update,base", CASES,
@@ -65,6 +66,12 @@ def test_fused_kernels_are_not_used_where_the_step_needs_the_cache():
     # Claim: anti-locking (reads the cache in the material pass) keeps the cached path
     sim = run_case({**DISKS, "mpm_max_steps": 2, "mpm_antilocking": "cell"})
     assert all_true(not sim.stepper.fused)
+    # CPDI1's fused kernels have no affine part (APIC's D_p over 16 entries: the cache),
+    # CPDI2's corners move with the grid
+    for shape, update in (("cpdi1", "apic"), ("cpdi2", "flip")):
+        sim = run_case({**DISKS, "mpm_max_steps": 2, "mpm_shape": shape,
+                        "mpm_velocity_update": update})
+        assert all_true(not sim.stepper.fused)
 
 
 def test_fused_g2p_updates_linear_elasticity_only_where_it_is_faster():

@@ -144,6 +144,7 @@ class CPDI1Shape:
         self.ppc = ppc
         self.reach = reader.get("mpm_cpdi_reach")
         self.stencil_width = self.reach + 1  # a corner's cell and its upper node
+        self._r = np.zeros((0, 4))  # the fused kernels' half vectors (param)
 
     def fields(self):
         from petscmpm.particles import REAL
@@ -168,16 +169,33 @@ class CPDI1Shape:
         with particles.access("F", "domain0") as (F, R0):
             cpdi1_corners(x, F, R0, out)
 
+    def param(self, grid, particles):
+        """The fused kernels' parameter (petscmpm.fused_cpdi, 2D): the current half vectors
+        r_k = F r_k^0 (n, 4), after the reach check of ``evaluate``."""
+        from petscmpm import fused, fused_cpdi
+
+        n = particles.local_size
+        if self._r.shape[0] != n:
+            self._r = np.zeros((n, 4))
+        with particles.access("x", "F", "domain0") as (x, F, R0):
+            bad = fused_cpdi.half_vectors(fused.flat(x), fused.flat(F), fused.flat(R0),
+                                          grid.lo, grid.h, grid.ncells_array, self.reach,
+                                          self._r)
+        self._check_reach(particles.flagged_id(bad))
+        return self._r
+
+    def _check_reach(self, bad_id):
+        if bad_id >= 0:
+            raise BlowUpError(f"cpdi1: particle id {bad_id} has a domain corner more than "
+                              f"{self.reach} cells from its centre (stretched beyond the "
+                              "ghost layer); raise -mpm_cpdi_reach")
+
     def evaluate(self, grid, x, cache, particles=None):
         with particles.access("F", "domain0") as (F, R0):
             bad = cpdi1_evaluate(x, F, R0, grid.lo, grid.h,
                                  np.asarray(grid.ncells, dtype=np.int64), grid.ghost_start,
                                  grid.ghost_size, self.reach, cache.idx, cache.w, cache.gw)
-        bad_id = particles.flagged_id(bad)
-        if bad_id >= 0:
-            raise BlowUpError(f"cpdi1: particle id {bad_id} has a domain corner more than "
-                              f"{self.reach} cells from its centre (stretched beyond the "
-                              "ghost layer); raise -mpm_cpdi_reach")
+        self._check_reach(particles.flagged_id(bad))
 
 
 # ------------------------------------------------------------------------ CPDI2
@@ -256,6 +274,7 @@ class CPDI2Shape(CPDI1Shape):
     """Quadrilateral domains whose four corners move with the grid velocity (2D only)."""
 
     name = "cpdi2"
+    param = None  # no fused kernels (the corners move with the grid): the cache
 
     def __init__(self, reader, dim, ppc):
         super().__init__(reader, dim, ppc)
