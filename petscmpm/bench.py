@@ -13,7 +13,10 @@ stages for -log_view) in the time-stepping loop, first step (JIT/cache load) exc
 Where a same-work C kernel exists (petscmpm.refkernel: linear USL FLIP linear elastic;
 quadratic B-spline APIC neo-Hookean with ``--set mpm_velocity_update=apic --set
 mpm_material=neo_hookean``) it runs before and after each petscmpm run at the same particle
-count and the table gives petscmpm's per-core rate over the C kernel's faster run.
+count and the table gives petscmpm's per-core rate over the C kernel's faster run, and
+for R > 1 ranks the C kernel's own efficiency: R copies at once with N/R particles each
+(their mean rate over the 1-copy rate at N: the ceiling the shared memory system puts on
+a perfectly parallel step).
 """
 
 from __future__ import annotations
@@ -119,8 +122,8 @@ def main(argv=None):
     extra = _set_options(a.set)
     given = dict(zip(extra[::2], extra[1::2], strict=True))
     print("| shape | particles | ranks | particle-steps/s | per core | efficiency | "
-          + " | ".join(STAGES) + " | other | C kernel | per core / C |")
-    print("|---|---|---|---|---|---|" + "---|" * (len(STAGES) + 3))
+          + " | ".join(STAGES) + " | other | C kernel | per core / C | C efficiency |")
+    print("|---|---|---|---|---|---|" + "---|" * (len(STAGES) + 4))
     for shape in a.shapes.split(","):
         kernel = None if a.no_reference else refkernel.matching(
             shape, given.get("-mpm_velocity_update", "flip"),
@@ -148,9 +151,22 @@ def main(argv=None):
                 shares += f" | {100 * other:.0f} %"
                 ref = (f"{c_rate:.3g} ({c_runs[0][0]:.3g} particles) | "
                        f"{per_core / c_rate:.2f}") if c_rate else "— | —"
+                ref += f" | {_c_efficiency(kernel, npart, ranks, a.steps, c_rate)}"
                 print(f"| {shape} | {s['particles']:.3g} | {ranks} | {rate:.3g} | "
                       f"{per_core:.3g} | {per_core / base:.2f} | {shares} | {ref} |",
                       flush=True)
+
+
+def _c_efficiency(kernel, npart, ranks, steps, c_rate):
+    """The C kernel's own parallel efficiency as a table cell: one copy per rank at once,
+    each with the rank's share of the particles, over the 1-copy rate ``c_rate`` (the
+    hardware's ceiling for a perfectly parallel step)."""
+    if not c_rate:
+        return "—"
+    if ranks == 1:
+        return "1.00"
+    ng = refkernel.grid_for(kernel, npart / ranks)
+    return f"{refkernel.run_concurrent(kernel, ng, steps, ranks)[1] / c_rate:.2f}"
 
 
 def _set_options(items):

@@ -69,11 +69,24 @@ def build(name, cache=None) -> Path:
 
 def run(name, ng, steps) -> tuple[int, float]:
     """(particles, particle-steps per second over the timed steps) of one serial run."""
+    return run_concurrent(name, ng, steps, 1)
+
+
+def run_concurrent(name, ng, steps, copies) -> tuple[int, float]:
+    """``copies`` serial runs at once (one per core, as MPI ranks would run): (particles of
+    one, the mean of their particle-steps per second).  Two copies of the same-work C
+    kernel at half the size each are the hardware's answer to what a perfectly parallel
+    2-rank step can keep of the 1-rank rate (shared memory bandwidth and L3)."""
     exe = build(name)
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    p = subprocess.run([str(exe), str(ng), str(steps)], capture_output=True, text=True,
-                       check=True, env=env)
-    m, c = RATE.search(p.stdout), COUNT.search(p.stdout)
-    if m is None or c is None:
-        raise RuntimeError(f"{name}: no particle count or rate in its output: {p.stdout!r}")
-    return int(next(g for g in c.groups() if g)), float(next(g for g in m.groups() if g))
+    procs = [subprocess.Popen([str(exe), str(ng), str(steps)], stdout=subprocess.PIPE,
+                              text=True, env=env) for _ in range(copies)]
+    outs = [p.communicate()[0] for p in procs]
+    rates, count = [], 0
+    for p, out in zip(procs, outs, strict=True):
+        m, c = RATE.search(out), COUNT.search(out)
+        if p.returncode or m is None or c is None:
+            raise RuntimeError(f"{name}: no particle count or rate in its output: {out!r}")
+        count = int(next(g for g in c.groups() if g))
+        rates.append(float(next(g for g in m.groups() if g)))
+    return count, sum(rates) / len(rates)
