@@ -125,6 +125,46 @@ def test_tresca_tension_cutoff_caps_the_mean_stress_and_keeps_the_deviator():
     assert all_true(err < 1e-9 and err_t < 1e-9)
 
 
+def test_tresca_tension_gap_closes_before_pressure_builds():
+    # Claim: with -mpm_tresca_tension_gap the volume the cut-off lets open (T = 0, from a
+    # stress-free state every step of isotropic stretch D = diag(d, d) is cut: the gap
+    # gains K tr(D) dt / K = tr(D) dt) is recovered first on compression: 100 steps of
+    # stretch, then 100 of D = -diag(d, d) leave the mean stress at 0, and 50 more give
+    # the elastic -K tr(D) t of 50 steps; without the gap all 150 compress elastically.
+    # The wave speed's dilation of the opened particle is its elastic part (J e^-g = 1 up
+    # to the O(d dt)^2 difference of det F's product and the gap's sum: clipped at 1)
+    # while det F = (1 + d dt)^200 = 1.22.  Round-off bound 1e-9 relative to K tr(D) t.
+    K = E * NU / ((1 + NU) * (1 - 2 * NU)) + 2.0 * G / 3.0
+    d, dt = 1e-3, 1.0
+    out = {}
+    for gap in (True, False):
+        sim = make_sim({**BOX, "mpm_tresca_tension": 0.0, "mpm_tresca_surface": "principal",
+                        "mpm_tresca_tension_gap": gap})
+        n = sim.particles.local_size
+        L = np.zeros((n, 4))
+        means = []
+        for k in range(250):
+            L[:, 0] = L[:, 3] = d if k < 100 else -d
+            sim.material.update(sim.particles, L, dt)
+            with sim.particles.access("stress", "stress_zz") as (s, z):
+                means.append(float((s[:, 0] + s[:, 3] + z[:, 0]).max(initial=-np.inf)) / 3)
+            if k == 99 and gap:
+                jw = COMM.allreduce(sim.material.wave_dilation(sim.particles), op=_max())
+                with sim.particles.access("F") as F:
+                    jf = COMM.allreduce(float(np.max(F[:, 0] * F[:, 3], initial=1.0)),
+                                        op=_max())
+        out[gap] = np.array([COMM.allreduce(m, op=_max()) for m in means])
+    scale = K * 2 * d * dt * 50
+    err_closed = float(np.abs(out[True][100:200]).max()) / scale
+    err_after = abs(out[True][-1] + scale) / scale
+    err_none = abs(out[False][-1] + 3 * scale) / scale
+    PETSc.Sys.Print(f"\ntension gap: mean while closing {err_closed:.1e}, after "
+                    f"{err_after:.1e}, without the gap {err_none:.1e}; dilation {jw:.6f} "
+                    f"(det F {jf:.4f})")
+    assert all_true(err_closed < 1e-9 and err_after < 1e-9 and err_none < 1e-9
+                    and jw == 1.0 and abs(jf - (1 + d * dt) ** 200) < 1e-9)
+
+
 def _principal_shear(stress, szz):
     """(sigma_1 - sigma_3)/2 over the in-plane principal stresses and sigma_zz, per particle."""
     m = 0.5 * (stress[:, 0] + stress[:, 3])

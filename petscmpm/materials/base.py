@@ -59,6 +59,16 @@ class ElasticBase:
         self.prestress = False
         self._c_max = None  # largest wave speed over a profiled body (set_profiles)
 
+    dilation_model = False  # wave_dilation is max det F (the P2G's J_max serves)
+
+    def wave_dilation(self, particles) -> float:
+        """This rank's largest dilation J (>= 1) of the P-wave speed c_0 sqrt(J) of the time
+        step on the current density: max_p det F_p (a model with an opened tension gap
+        counts less, ``dilation_model``)."""
+        with particles.access("F") as F:
+            J = F[:, 0] if F.shape[1] == 1 else F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2]
+            return max(1.0, float(J.max(initial=1.0)))
+
     def wave_speed(self) -> float:
         """P-wave speed sqrt((lambda + 2 mu)/rho_0) of the undeformed material (the largest
         over the particles when a profile varies it)."""

@@ -76,6 +76,15 @@ class MaterialSet:
         """The largest P-wave speed over the bodies (the explicit time step's)."""
         return max(m.wave_speed() for m in self.materials)
 
+    @property
+    def dilation_model(self):
+        return any(m.dilation_model for m in self.materials)
+
+    def wave_dilation(self, particles) -> float:
+        """The largest of the bodies' dilations of the wave speed (ElasticBase)."""
+        return max([1.0] + [m.wave_dilation(rows) for m, rows in self.ranges(particles)
+                            if rows.local_size])
+
     def fields(self):
         out = []
         for m in self.materials:

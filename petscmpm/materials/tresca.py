@@ -63,6 +63,10 @@ OPTIONS = (
     Option("mpm_tresca_tension", "real", float("inf"), "Tresca: tension cut-off T [Pa] on "
            "the mean total stress (s_xx + s_yy + s_zz)/3 <= T, by an isotropic shift after "
            "the return (inf = none; 0 = no tension)"),
+    Option("mpm_tresca_tension_gap", "bool", False, "Tresca: the tension cut-off opens a "
+           "gap: the volumetric strain it removes is recovered first on compression, at no "
+           "mean-stress change, and an opened particle's P-wave speed counts only its "
+           "elastic dilation in the time step (-mpm_cfl_density current)"),
     Option("mpm_tresca_surface", "choice", "plane", "Tresca: the yield surface of plane "
            "strain: 'plane' = the seed's in-plane tau <= s_u (sigma_zz elastic), "
            "'principal' = (sigma_1 - sigma_3)/2 <= s_u over the three principal stresses "
@@ -127,21 +131,49 @@ def _parameters(lame, prm, p):
 @nb.njit(cache=True, inline="always")
 def _cut_tension(stress, szz, p, tension):
     """Tension cut-off on the mean total stress: m = (s_xx + s_yy + s_zz)/3 <= T, by an
-    isotropic shift (the deviator, hence the Tresca state, unchanged); T = inf: none."""
+    isotropic shift (the deviator, hence the Tresca state, unchanged); T = inf: none.
+    Returns the shift d >= 0."""
     m = (stress[p, 0] + stress[p, 3] + szz[p, 0]) / 3.0
     if m > tension:
         d = m - tension
         stress[p, 0] -= d
         stress[p, 3] -= d
         szz[p, 0] -= d
+        return d
+    return 0.0
+
+
+@nb.njit(cache=True, inline="always")
+def _closing_rate(gap, tr, dt):
+    """The volumetric rate c >= 0 that closes the tension gap on compression (tr D < 0):
+    all of -tr D until the gap is closed; the elastic rate is then D + (c/3) I."""
+    if gap > 0.0 and tr < 0.0:
+        return min(gap, -tr * dt) / dt
+    return 0.0
 
 
 @nb.njit(cache=True)
-def _update(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate, tension):
+def _gap_dilation(F, gap, ratio):
+    """max_p J_p max(exp(-g_p), mu/(lambda + 2 mu)): the dilation that sets the P-wave
+    speed c_0 sqrt(J) of an opened particle, whose bulk stiffness acts only once its gap
+    g = ln(J/J_el) has closed (its shear wave c_s = c_0 sqrt(mu/(lambda + 2 mu)) at once);
+    ``ratio`` (n or 1) = mu/(lambda + 2 mu)."""
+    jmax = 1.0
+    for p in range(F.shape[0]):
+        J = F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2]
+        r = ratio[row(ratio, p)]
+        jmax = max(jmax, J * max(math.exp(-gap[p, 0]), r))
+    return jmax
+
+
+@nb.njit(cache=True)
+def _update(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate, tension, gap):
     """F, stress (n, 4), out-of-plane stress szz, xi and the shear strain rate, in place;
     ``lame`` rows [lambda, mu] and ``prm`` rows [s_u,ref, beta, gamma_dot_ref, 1/S_t,
-    xi_95] (PARAMS): one, or one per particle."""
+    xi_95] (PARAMS): one, or one per particle; ``gap`` (n, 1) the tension gap, or (0, 1)
+    without one."""
     Fn = np.empty(4)
+    has_gap = gap.shape[0] == stress.shape[0]
     for p in range(stress.shape[0]):
         lam, mu, su_ref, beta, rate_ref, inv_st, xi95 = _parameters(lame, prm, p)
         update_f_row(L, dt, F, p, 2, Fn)
@@ -155,12 +187,17 @@ def _update(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate, tension):
         rate[p, 0] = gdot
         r = (gdot / rate_ref) ** beta if gdot > rate_ref else 1.0  # power law (eq. 64-65)
         G = mu * r if rate_modulus else mu
+        dzz = 0.0
+        if has_gap:  # the gap closes first: elastic rate D + (c/3) I
+            cl = _closing_rate(gap[p, 0], tr, dt)
+            gap[p, 0] -= cl * dt
+            d00, d11, dzz, tr = d00 + cl / 3.0, d11 + cl / 3.0, cl / 3.0, tr + cl
         a, c, b = stress[p, 0], stress[p, 1], stress[p, 3]
         # Jaumann: W sigma - sigma W = [[2 w c, w (b - a)], [w (b - a), -2 w c]]
         a += dt * (lam * tr + 2.0 * G * d00 + 2.0 * w * c)
         b += dt * (lam * tr + 2.0 * G * d11 - 2.0 * w * c)
         c += dt * (2.0 * G * d01 + w * (stress[p, 3] - stress[p, 0]))
-        szz[p, 0] += dt * lam * tr
+        szz[p, 0] += dt * (lam * tr + 2.0 * G * dzz)
         sx, sy, sxy, dxi, _, _, _, _ = _tresca_return(a, b, c, G, su_ref * r, xi[p, 0],
                                                       inv_st, xi95)
         xi[p, 0] += dxi
@@ -168,11 +205,14 @@ def _update(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate, tension):
         stress[p, 3] = sy
         stress[p, 1] = sxy
         stress[p, 2] = sxy
-        _cut_tension(stress, szz, p, tension)
+        d = _cut_tension(stress, szz, p, tension)
+        if has_gap:  # the removed mean stress as opened volume: d / K, K = lambda + 2G/3
+            gap[p, 0] += d / (lam + 2.0 * G / 3.0)
 
 
 @nb.njit(cache=True)
-def _update_principal(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate, tension):
+def _update_principal(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate, tension,
+                      gap):
     """``_update`` on the full Tresca surface (sigma_1 - sigma_3)/2 <= s_u over the three
     principal stresses, the out-of-plane stress szz taking part in the return: the
     Mohr-Coulomb principal return with phi = psi = 0 (planes, edges;
@@ -182,6 +222,7 @@ def _update_principal(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate, 
     Fn = np.empty(4)
     out = np.empty(4)
     M = np.empty((4, 4))
+    has_gap = gap.shape[0] == stress.shape[0]
     for p in range(stress.shape[0]):
         lam, mu, su_ref, beta, rate_ref, inv_st, xi95 = _parameters(lame, prm, p)
         update_f_row(L, dt, F, p, 2, Fn)
@@ -196,6 +237,10 @@ def _update_principal(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate, 
         rate[p, 0] = gdot
         r = (gdot / rate_ref) ** beta if gdot > rate_ref else 1.0
         G = mu * r if rate_modulus else mu
+        if has_gap:  # the gap closes first (``_update``)
+            cl = _closing_rate(gap[p, 0], tr, dt)
+            gap[p, 0] -= cl * dt
+            d00, d11, dzz, tr = d00 + cl / 3.0, d11 + cl / 3.0, dzz + cl / 3.0, tr + cl
         a, c, b = stress[p, 0], stress[p, 1], stress[p, 3]
         na = a + dt * (lam * tr + 2.0 * G * d00 + 2.0 * w * c)
         nb_ = b + dt * (lam * tr + 2.0 * G * d11 - 2.0 * w * c)
@@ -206,7 +251,9 @@ def _update_principal(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate, 
         stress[p, 0], stress[p, 3], szz[p, 0] = out[0], out[1], out[2]
         stress[p, 1] = stress[p, 2] = out[3]
         xi[p, 0] += dxi
-        _cut_tension(stress, szz, p, tension)
+        d = _cut_tension(stress, szz, p, tension)
+        if has_gap:
+            gap[p, 0] += d / (lam + 2.0 * G / 3.0)
 
 
 # per-particle parameter rows of the kernels (-body_NAME_profile_<name>)
@@ -242,6 +289,8 @@ class Tresca(PlanePlastic):
         self.xi95 = get("mpm_tresca_xi95") if self.sensitivity > 1.0 else 1.0
         self.band = get("mpm_tresca_band_thickness") if self.sensitivity > 1.0 else 0.0
         self.tension = get("mpm_tresca_tension")
+        # the gap needs a cut-off to open it (else the option is left unread: an error)
+        self.gap = self.tension != float("inf") and get("mpm_tresca_tension_gap")
         self.principal = get("mpm_tresca_surface") == "principal"
         self.band_factor = 1.0  # t/h on a coarser grid (adopt_grid)
         self.beta_max = self.beta
@@ -257,7 +306,8 @@ class Tresca(PlanePlastic):
                           self.xi95 * self.band_factor]])
 
     def own_fields(self):
-        return super().own_fields() + [("shear_strain_rate", 1, REAL)]
+        gap = [("tension_gap", 1, REAL)] if self.gap else []
+        return super().own_fields() + [("shear_strain_rate", 1, REAL)] + gap
 
     def check_profile(self, param, values, option):
         """A profile of a parameter that switches an effect on reads the options that
@@ -304,11 +354,29 @@ class Tresca(PlanePlastic):
     def update(self, particles, L, dt):
         if L is None:
             return
-        with particles.access("F", "stress", "stress_zz", "plastic_shear_strain",
-                              "shear_strain_rate") as (F, s, szz, xi, rate), \
+        names = ["F", "stress", "stress_zz", "plastic_shear_strain", "shear_strain_rate"]
+        with particles.access(*names, *(["tension_gap"] if self.gap else [])) as views, \
                 self.lame(particles) as lame, self.parameters(particles) as prm:
+            F, s, szz, xi, rate = views[:5]
+            gap = views[5] if self.gap else np.zeros((0, 1))
             kernel = _update_principal if L.shape[1] > 4 or self.principal else _update
-            kernel(L, dt, lame, prm, self.rate_modulus, F, s, szz, xi, rate, self.tension)
+            kernel(L, dt, lame, prm, self.rate_modulus, F, s, szz, xi, rate, self.tension,
+                   gap)
+
+    @property
+    def dilation_model(self):
+        """Whether ``wave_dilation`` differs from max det F (an opened tension gap)."""
+        return self.gap
+
+    def wave_dilation(self, particles):
+        """This rank's largest dilation for the P-wave speed c_0 sqrt(J) of the time step
+        (-mpm_cfl_density current): det F, of an opened particle only its elastic part
+        (``_gap_dilation``)."""
+        if particles.local_size == 0:
+            return 1.0
+        with particles.access("F", "tension_gap") as (F, gap), self.lame(particles) as lame:
+            ratio = lame[:, 1] / (lame[:, 0] + 2.0 * lame[:, 1])
+            return float(_gap_dilation(F, gap, ratio))
 
     def implicit_error(self):
         """Why the implicit stepper cannot use this configuration, or None."""
@@ -329,7 +397,8 @@ class Tresca(PlanePlastic):
                   "rate_modulus": self.rate_modulus, "sensitivity": self.sensitivity,
                   "xi95": self.xi95, "band_thickness": self.band,
                   "xi95_effective": self.xi95 * self.band_factor,
-                  "surface": "principal" if self.principal else "plane"})
+                  "surface": "principal" if self.principal else "plane",
+                  "tension_gap": bool(self.gap)})
         return d
 
 

@@ -236,13 +236,20 @@ class Scratch:
 
 
 def current_dilation(sim):
-    """max(1, max_p det F_p) over all ranks (the in-plane det F).  Collective."""
+    """max(1, max_p J_p) over all ranks: the material's dilation of the wave speed (det F,
+    the in-plane one; an opened tension gap's elastic part).  Collective."""
     from mpi4py import MPI
 
-    with sim.particles.access("F") as F:
-        J = F[:, 0] if F.shape[1] == 1 else F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2]
-        local = float(J.max(initial=1.0))
+    local = sim.material.wave_dilation(sim.particles)
     return max(1.0, sim.mpi.allreduce(local, op=MPI.MAX))
+
+
+def step_dilation(sim):
+    """This rank's J_max of the step for the next time step: the P2G's max det F, or the
+    material's own measure where it has one (``dilation_model``: an extra pass)."""
+    if sim.material.dilation_model:
+        return sim.material.wave_dilation(sim.particles)
+    return sim.assembly.jmax
 
 
 def _fused_material(material, shape_name, apic):
@@ -691,7 +698,8 @@ class ExplicitStepper:
                                   f"at step {step}, t = {time + dt:.6g} s")
         with sim.particles.access("id") as ids:
             fast_id = int(ids[imax, 0]) if ids.shape[0] else -1
-        every = mpi.allgather((vmax, fast_id, sim.assembly.jmax))
+        jlocal = step_dilation(sim) if self.cfl_density == "current" else sim.assembly.jmax
+        every = mpi.allgather((vmax, fast_id, jlocal))
         vmax_all, fast = max(r[:2] for r in every)
         self.vmax = vmax_all
         self.dilation = max(1.0, max(r[2] for r in every))
