@@ -165,6 +165,23 @@ def test_tresca_tension_gap_closes_before_pressure_builds():
                     and jw == 1.0 and abs(jf - (1 + d * dt) ** 200) < 1e-9)
 
 
+def test_tension_gap_is_refused_with_node_antilocking_and_needs_a_cutoff():
+    # Claim: the combination measured to create energy is a one-line error naming the
+    # option, and the gap without a cut-off to open it is an unused option
+    from petscmpm.errors import UserError
+
+    base = {**BOX, "mpm_tresca_tension": 0.0, "mpm_tresca_tension_gap": True}
+    with pytest.raises(UserError) as err:
+        make_sim({**base, "mpm_antilocking": "node"})
+    msg = str(err.value)
+    assert "-mpm_tresca_tension_gap: value true is not allowed with -mpm_antilocking node" \
+        in msg and "\n" not in msg, msg
+    make_sim({**base, "mpm_antilocking": "cell"})  # accepted
+    with pytest.raises(UserError) as err:
+        make_sim({**BOX, "mpm_tresca_tension_gap": True})
+    assert "mpm_tresca_tension_gap" in str(err.value), str(err.value)
+
+
 def _principal_shear(stress, szz):
     """(sigma_1 - sigma_3)/2 over the in-plane principal stresses and sigma_zz, per particle."""
     m = 0.5 * (stress[:, 0] + stress[:, 3])

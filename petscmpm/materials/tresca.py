@@ -372,6 +372,8 @@ class Tresca(PlanePlastic):
         """This rank's largest dilation for the P-wave speed c_0 sqrt(J) of the time step
         (-mpm_cfl_density current): det F, of an opened particle only its elastic part
         (``_gap_dilation``)."""
+        if not self.gap:
+            return super().wave_dilation(particles)
         if particles.local_size == 0:
             return 1.0
         with particles.access("F", "tension_gap") as (F, gap), self.lame(particles) as lame:

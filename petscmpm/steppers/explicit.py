@@ -296,6 +296,14 @@ class ExplicitStepper:
             from petscmpm.antilocking import AntiLocking
 
             self.antilocking = AntiLocking(reader.get("mpm_antilocking"), grid)
+            if self.antilocking.kind == "node" and sim.material.dilation_model:
+                # measured on the Sainte-Monique scene (docs/sainte_monique.md): the nodal
+                # average closes a particle's gap with its neighbours' rates, the
+                # kinetic energy grows 1e3-fold in 6 s (stable with cell or none)
+                raise UserError("option -mpm_tresca_tension_gap: value true is not allowed "
+                                "with -mpm_antilocking node (the nodal volumetric average "
+                                "and the gap create energy); use -mpm_antilocking cell or "
+                                "none")
         self.imls = None
         if self.projection == "imls" and (self.update == "xpic" or self.genalpha):
             what = "-mpm_stepper genalpha" if self.genalpha else "-mpm_velocity_update xpic"
