@@ -22,41 +22,37 @@ from petscmpm.shapes.tensor import TensorShape, tensor_evaluate
 
 @nb.njit(cache=True, inline="always")
 def bspline2_1d(xr, ncell, param, w, dw):
+    # the three nodes around the nearest one, f = xr - nearest in [-1/2, 1/2): d = f + 1,
+    # f, f - 1, so the pieces are fixed (branch-free: an inlined helper that takes arrays
+    # and branches keeps numba's reference counting in the caller's loop, petscmpm.fused)
     base = int(math.floor(xr + 0.5)) - 1  # nearest node - 1
-    for k in range(3):
-        d = xr - (base + k)
-        a = abs(d)
-        s = 1.0 if d >= 0.0 else -1.0
-        if a < 0.5:
-            w[k] = 0.75 - d * d
-            dw[k] = -2.0 * d
-        elif a < 1.5:
-            r = 1.5 - a
-            w[k] = 0.5 * r * r
-            dw[k] = -s * r
-        else:
-            w[k] = 0.0
-            dw[k] = 0.0
+    f = xr - (base + 1)
+    r0 = 0.5 - f  # 3/2 - |d| of node base
+    r2 = 0.5 + f  # of node base + 2
+    w[0] = 0.5 * r0 * r0
+    w[1] = 0.75 - f * f
+    w[2] = 0.5 * r2 * r2
+    dw[0] = -r0
+    dw[1] = -2.0 * f
+    dw[2] = r2
     return base
 
 
 @nb.njit(cache=True, inline="always")
 def bspline3_1d(xr, ncell, param, w, dw):
+    # f = xr - floor(xr) in [0, 1): d = f + 1, f, f - 1, f - 2 on the four nodes, each in a
+    # fixed piece (branch-free, as bspline2_1d)
     base = int(math.floor(xr)) - 1
-    for k in range(4):
-        d = xr - (base + k)
-        a = abs(d)
-        s = 1.0 if d >= 0.0 else -1.0
-        if a < 1.0:
-            w[k] = 2.0 / 3.0 - d * d + 0.5 * a * a * a
-            dw[k] = -2.0 * d + 1.5 * s * a * a
-        elif a < 2.0:
-            r = 2.0 - a
-            w[k] = r * r * r / 6.0
-            dw[k] = -0.5 * s * r * r
-        else:
-            w[k] = 0.0
-            dw[k] = 0.0
+    f = xr - (base + 1)
+    g = 1.0 - f  # |d| of node base + 2, and 2 - |d| of node base
+    w[0] = g * g * g / 6.0
+    w[1] = 2.0 / 3.0 - f * f + 0.5 * f * f * f
+    w[2] = 2.0 / 3.0 - g * g + 0.5 * g * g * g
+    w[3] = f * f * f / 6.0
+    dw[0] = -0.5 * g * g
+    dw[1] = -2.0 * f + 1.5 * f * f
+    dw[2] = 2.0 * g - 1.5 * g * g
+    dw[3] = 0.5 * f * f
     return base
 
 
