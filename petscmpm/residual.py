@@ -1,7 +1,7 @@
 """The one residual assembly shared by every stepper: R = f_ext + f_int - M a.
 
 ``assemble`` maps mass, mass-weighted particle vectors and forces to the grid (P2G into the
-ghosted local Vec, then DMLocalToGlobal with ADD_VALUES); ``residual`` forms
+ghosted local Vec, then the ghost sums into the owned nodes, petscmpm.ghosts); ``residual`` forms
 R_i = f^ext_i + f^int_i - m_i a_i on the owned nodes (seed eq. 9, lumped mass).  The
 explicit steppers solve R(a) = 0 for a; an implicit stepper evaluates the same function
 with trial stresses and its own accelerations.
@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
-from petsc4py import PETSc
 
 from petscmpm import fused, transfer
+from petscmpm.ghosts import GhostExchange
 
 
 class ShapeCache:
@@ -65,6 +65,8 @@ class ResidualAssembly:
         # one rank: the ghosted local layout is the global one (no ghost nodes), so P2G
         # accumulates straight into the global vector (no zeroing and copy of a second one)
         self.serial = self.loc.getSize() == self.glob.getSize() and grid.comm.getSize() == 1
+        # several ranks: the owned values stay in place where the layout allows it
+        self.exchange = GhostExchange(self.da, self.loc, self.glob)
         self.no_body = np.zeros((0, dim))
         self.no_affine = np.zeros((0, dim * dim))
         self.hoop = hoop  # axisymmetric: the hoop stress and stretch (petscmpm.axisymmetry)
@@ -161,8 +163,7 @@ class ResidualAssembly:
             raise RuntimeError(f"P2G: particle id {stray_id} reaches nodes outside its rank's "
                                "ghosted grid (it was not migrated to the rank owning its cell)")
         if not self.serial:
-            self.glob.zeroEntries()
-            self.da.localToGlobal(self.loc, self.glob, addv=PETSc.InsertMode.ADD_VALUES)
+            self.exchange.add_ghosts()
         o = self.o_fext
         if mode & transfer.FORCES and mode & transfer.MASS_MOMENTUM and not has_body:
             ga = self.glob.getArray().reshape(-1, self.dof)

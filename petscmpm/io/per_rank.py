@@ -141,7 +141,7 @@ class PerRankWriter:
         sim = self.sim
         g = sim.map_to_grid()  # owned nodes, the bodies' fields summed
         asm = sim.assembly
-        asm.da.globalToLocal(asm.glob, asm.loc)
+        asm.exchange.fill_ghosts()
         la = asm.loc.getArray(readonly=True).reshape(-1, asm.dof)
         la = sim.field_layout.node_sum(la)
         del g

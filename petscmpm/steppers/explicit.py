@@ -25,6 +25,7 @@ import numpy as np
 
 from petscmpm import fused, transfer
 from petscmpm.errors import BlowUpError, UserError
+from petscmpm.ghosts import GhostExchange
 from petscmpm.options import Option
 from petscmpm.particles import REAL
 from petscmpm.steppers.genalpha_params import genalpha_parameters
@@ -328,6 +329,7 @@ class ExplicitStepper:
         self.strain_col = 4 * dim if self.genalpha else 0  # grid rate the USL strain uses
         dm = grid.dm_with_dof(self.ncol * dim * B)
         self.out_glob, self.out_loc = dm.createGlobalVec(), dm.createLocalVec()
+        self.out_exchange = GhostExchange(dm, self.out_loc, self.out_glob)
         self.dm_out = dm
         self.dm_vel = grid.dm_with_dof(dim * B)
         self.vel_glob, self.vel_loc = self.dm_vel.createGlobalVec(), self.dm_vel.createLocalVec()
@@ -582,7 +584,7 @@ class ExplicitStepper:
                     c.finish(sim, dt, time)
             if sim.assembly.serial:  # one rank: the global layout is the ghosted one
                 return self.out_glob.getArray(readonly=True).reshape(-1, self.ncol * dim)
-            self.dm_out.globalToLocal(self.out_glob, self.out_loc)
+            self.out_exchange.fill_ghosts()
             return self.out_loc.getArray(readonly=True).reshape(-1, self.ncol * dim)
 
     def _refresh_bc(self, sim):
