@@ -16,7 +16,8 @@ mpm_material=neo_hookean``) it runs before and after each petscmpm run at the sa
 count and the table gives petscmpm's per-core rate over the C kernel's faster run, and
 for R > 1 ranks the C kernel's own efficiency: R copies at once with N/R particles each
 (their mean rate over the 1-copy rate at N: the ceiling the shared memory system puts on
-a perfectly parallel step).
+a perfectly parallel step).  ``--best-of N`` runs every rank count N times, alternating,
+and keeps the fastest of each (efficiencies on a noisy shared machine).
 """
 
 from __future__ import annotations
@@ -96,6 +97,9 @@ def main(argv=None):
                          "(name=value) alternate --repeat times with the C kernel, the "
                          "fastest of each kept")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--best-of", type=int, default=1,
+                    help="main table: run every rank count this many times, alternating, "
+                         "and keep the fastest (the efficiency on a noisy machine)")
     ap.add_argument("--memory", action="store_true",
                     help="instead: bytes per particle of the main configurations (fields, "
                          "and the peak resident memory's growth between two sizes)")
@@ -129,44 +133,48 @@ def main(argv=None):
             shape, given.get("-mpm_velocity_update", "flip"),
             given.get("-mpm_material", "linear_elastic"))
         for npart in (float(s) for s in a.particles.split(",")):
-            base = None
-            c_rate = None
-            for ranks in (int(r) for r in a.ranks.split(",")):
-                # the C kernel before and after the petscmpm run; its faster run counts
-                # (the ratio is then a lower bound on this noisy machine)
-                c_runs = [refkernel.run(kernel, refkernel.grid_for(kernel, npart), a.steps)] \
-                    if kernel else []
-                s = run(block_h(npart), shape, ranks, a.steps, extra=extra)
-                if kernel:
-                    c_runs.append(refkernel.run(kernel, refkernel.grid_for(kernel, npart),
-                                                a.steps))
-                    c_rate = max(r for _, r in c_runs)
+            rank_list = [int(r) for r in a.ranks.split(",")]
+            best, c_rate, c_eff, c_count = {}, 0.0, {}, 0
+            for _ in range(a.best_of):  # the rank counts alternate; the fastest run counts
+                for ranks in rank_list:
+                    # the C kernel before and after the petscmpm run; its faster run counts
+                    # (the ratio is then a lower bound on this noisy machine)
+                    if kernel:
+                        c_count, r = refkernel.run(kernel, refkernel.grid_for(kernel, npart),
+                                                   a.steps)
+                        c_rate = max(c_rate, r)
+                    s = run(block_h(npart), shape, ranks, a.steps, extra=extra)
+                    if ranks not in best or s["particle_steps_per_s"] > \
+                            best[ranks]["particle_steps_per_s"]:
+                        best[ranks] = s
+                    if kernel:
+                        c_rate = max(c_rate, refkernel.run(
+                            kernel, refkernel.grid_for(kernel, npart), a.steps)[1])
+                        c_eff[ranks] = max(c_eff.get(ranks, 0.0),
+                                           _c_share(kernel, npart, ranks, a.steps))
+            base = best[rank_list[0]]["particle_steps_per_s"] / rank_list[0]
+            for ranks in rank_list:
+                s = best[ranks]
                 rate = s["particle_steps_per_s"]
                 per_core = rate / ranks
-                base = base or per_core
                 st = s["phase_time_s"]
                 loop = s["loop_time_s"]
                 shares = " | ".join(f"{100 * st.get(k, 0.0) / loop:.0f} %" for k in STAGES)
                 other = 1 - sum(st.get(k, 0.0) for k in STAGES) / loop
                 shares += f" | {100 * other:.0f} %"
-                ref = (f"{c_rate:.3g} ({c_runs[0][0]:.3g} particles) | "
-                       f"{per_core / c_rate:.2f}") if c_rate else "— | —"
-                ref += f" | {_c_efficiency(kernel, npart, ranks, a.steps, c_rate)}"
+                ref = (f"{c_rate:.3g} ({c_count:.3g} particles) | {per_core / c_rate:.2f} | "
+                       f"{c_eff[ranks] / c_rate:.2f}") if c_rate else "— | — | —"
                 print(f"| {shape} | {s['particles']:.3g} | {ranks} | {rate:.3g} | "
                       f"{per_core:.3g} | {per_core / base:.2f} | {shares} | {ref} |",
                       flush=True)
 
 
-def _c_efficiency(kernel, npart, ranks, steps, c_rate):
-    """The C kernel's own parallel efficiency as a table cell: one copy per rank at once,
-    each with the rank's share of the particles, over the 1-copy rate ``c_rate`` (the
-    hardware's ceiling for a perfectly parallel step)."""
-    if not c_rate:
-        return "—"
-    if ranks == 1:
-        return "1.00"
+def _c_share(kernel, npart, ranks, steps):
+    """The C kernel's rate with one copy per rank running at once, each with the rank's
+    share of the particles (their mean; the 1-copy rate for one rank): over the 1-copy
+    rate, the hardware's ceiling for a perfectly parallel step."""
     ng = refkernel.grid_for(kernel, npart / ranks)
-    return f"{refkernel.run_concurrent(kernel, ng, steps, ranks)[1] / c_rate:.2f}"
+    return refkernel.run_concurrent(kernel, ng, steps, ranks)[1]
 
 
 def _set_options(items):
