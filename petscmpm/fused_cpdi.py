@@ -9,8 +9,9 @@ check), and both kernels evaluate the corners' linear hats from them on the way
     S_ip = 1/4 sum_c N_i(x_c),   grad S_ip = sum_c N_i(x_c) g_c,
     g_1 = a, g_2 = b, g_3 = -a, g_4 = -b,  a = (r1y - r2y, r2x - r1x)/V,
     b = (r1y + r2y, -r1x - r2x)/V,  V = 4 |r1 x r2|.
-The operations and their order are those of the cached path (corner by corner, the nodes
-of each corner's cell in cpdi1_evaluate's order): bit-identical fields
+A domain whose corners lie in at most 2 x 2 cells sums its 16 corner-node entries on its
+3 x 3 nodes before the scatter (gather); a wider one adds the 16 entries in the cached
+path's order.  The same sums as the cache in another order: 1.4-2.5e-14 from it
 (tests/test_fused.py).  USL without an affine momentum part and without APIC's B_p: those
 runs keep the cache.  Arrays are flat as in ``petscmpm.fused``; ``param`` is the (n, 4)
 half-vector array.
