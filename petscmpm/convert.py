@@ -60,7 +60,9 @@ def _merged_grid(handles, key):
     if "grid_lo" in f.attrs:  # the gathered layout
         pts = gg["points"][...] if "points" in gg else _grid_points(f, gg)
         return pts, {"mass": gg["mass"][...], "velocity": gg["velocity"][...]}
-    pts = np.concatenate([h["grid_mesh"]["points"][...] for h in handles])
+    # each output names its block's mesh (a rebalance moves the blocks: io.per_rank)
+    pts = np.concatenate([h[h["grid"][key].attrs.get("mesh", "grid_mesh")]["points"][...]
+                          for h in handles])
     mass = np.concatenate([h["grid"][key]["mass"][...] for h in handles])
     vel = np.concatenate([h["grid"][key]["velocity"][...] for h in handles])
     _, first = np.unique(np.round(pts, 12), axis=0, return_index=True)

@@ -19,7 +19,9 @@ class Grid:
     """Uniform DMDA; ``da`` has ``dim`` dofs per node, ``dm_with_dof(k)`` gives the same
     layout with k dofs (P2G accumulation, G2P read-back)."""
 
-    def __init__(self, comm, dim, lo, hi, h, stencil_width, bcs):
+    def __init__(self, comm, dim, lo, hi, h, stencil_width, bcs, ownership=None):
+        """``ownership``: nodes per rank along each direction (PETSc's ownership ranges),
+        as a load balance chose them (petscmpm.balance); None = PETSc's even split."""
         self.comm = comm
         self.dim = dim
         self.lo = np.asarray(lo, dtype=float)
@@ -36,6 +38,9 @@ class Grid:
         self.nnodes = tuple(n + 1 for n in self.ncells)
         self.stencil_width = int(stencil_width)
         procs = proc_layout(self.nnodes, comm.getSize(), self.stencil_width)
+        if ownership is not None:
+            ownership = [np.asarray(o, dtype=np.int64) for o in ownership]
+            procs = tuple(len(o) for o in ownership)
         if procs is None:  # PETSc would fail on some ranks only (a hang on the others)
             raise UserError(
                 f"option -mpm_h: value {h!r} is not allowed on {comm.getSize()} ranks; the grid "
@@ -46,7 +51,9 @@ class Grid:
             dim=dim, dof=dim, sizes=self.nnodes, proc_sizes=procs,
             boundary_type=(PETSc.DM.BoundaryType.NONE,) * dim,
             stencil_type=PETSc.DMDA.StencilType.BOX,
-            stencil_width=self.stencil_width, comm=comm)
+            stencil_width=self.stencil_width, comm=comm,
+            ownership_ranges=None if ownership is None else tuple(
+                tuple(int(v) for v in o) for o in ownership))
         self.da.setName("grid")
         self.da.setUniformCoordinates(*[v for d in range(dim) for v in (self.lo[d], self.hi[d])])
         self._dms = {dim: self.da}

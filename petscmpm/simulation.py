@@ -111,8 +111,10 @@ def _catalog_names(database):
 class Simulation:
     """Everything one run needs; two Simulations in one process do not share state."""
 
-    def __init__(self, reader, comm=None, handoff=None):
-        """``handoff``: the state (``io.checkpoint.collect``) a previous stage ended with."""
+    def __init__(self, reader, comm=None, handoff=None, ownership=None):
+        """``handoff``: the state (``io.checkpoint.collect``) a previous stage ended with,
+        or every rank's own share of this run's state (``local_state``: a rebalance,
+        ``rebuild``); ``ownership``: the grid's ownership ranges (petscmpm.balance)."""
         t_init = wallclock.perf_counter()
         self.comm = comm or PETSc.COMM_WORLD
         self.mpi = self.comm.tompi4py()
@@ -122,7 +124,9 @@ class Simulation:
         get = reader.get
         # a continued run (restart or a later stage) appends to its output files
         self.continuing = handoff is not None or reader.is_set("mpm_restart")
-        self.new_stage = handoff is not None  # a stage that continues the previous one
+        rebuilding = handoff is not None and handoff.get("kind") == "local"
+        # a stage that continues the previous one (a rebuild continues this stage)
+        self.new_stage = handoff is not None and not rebuilding
         self.dim = int(get("mpm_dim"))
         self.case_name = get("mpm_case")
         case_cls = self.registry.get("cases", self.case_name, "mpm_case")
@@ -202,8 +206,11 @@ class Simulation:
         if hasattr(stepper_cls, "grid_stencil"):
             stencil = max(stencil, stepper_cls.grid_stencil(reader, self.shape))
         _check_memory(lo, hi, self.h, self.ppc, self.dim)
+        if ownership is None:  # a balanced run's restart or next stage keeps its ranges
+            ownership = _kept_ownership(self.mpi, handoff, get("mpm_restart"), lo, hi,
+                                        self.h, stencil)
         try:
-            self.grid = Grid(self.comm, self.dim, lo, hi, self.h, stencil, bcs)
+            self.grid = Grid(self.comm, self.dim, lo, hi, self.h, stencil, bcs, ownership)
             self.material.adopt_grid(self.h)
         except UserError as err:
             raise self._blame_case(err, "the domain", get("mpm_h")) from None
@@ -246,6 +253,9 @@ class Simulation:
         # in a run of stages a solver option counts as used if any stage had a solver
         reader.solver_allowed = uses_solver or (reader.stage_mode is not None
                                                 and reader.solver_allowed)
+        from petscmpm.balance import LoadBalance
+
+        self.balance = LoadBalance(reader, self)
         self.filter = None
         if get("mpm_filter") == "nullspace":
             from petscmpm.nullspace import NullSpaceFilter
@@ -335,7 +345,7 @@ class Simulation:
             self._adopt(checkpoint.restore(self, state))
         self.run_start = (self.time, self.step_count)
         self.case.after_setup(self)
-        if handoff is not None or "load_ramp" not in self.run_state:
+        if self.new_stage or "load_ramp" not in self.run_state:
             # quasi-static loads are ramped up from an unstressed start only: an initial
             # (K0) stress or a previous stage's state already carries them
             with self.particles.access("stress") as s:
@@ -479,6 +489,9 @@ class Simulation:
                                                   self.time)
                     self.migrated += self.particles.migrate(self.grid)
                 self.case.after_step(self, self.time)
+                if self.balance.due(self.step_count):
+                    with self.timers("Balance"):
+                        self.balance.maybe_rebalance(self)
                 if self.energy_every and self.step_count % self.energy_every == 0:
                     self._energy_row()
                 line = bool(self.monitor_every and self.step_count % self.monitor_every == 0)
@@ -506,6 +519,29 @@ class Simulation:
             self._finish(t0, loop_start, "failed", str(err))
             raise
         return self._finish(t0, loop_start, "finished")
+
+    # attributes of the run as a whole that a rebuild keeps (the rest is set up anew)
+    _KEPT = ("timers", "balance", "run_start", "setup_end", "setup_time", "first_step_began",
+             "first_step_time", "stop_flag", "stop_signal", "restarted", "continuing",
+             "new_stage")
+
+    def rebuild(self, ownership):
+        """Set this run up again on a grid with other ownership ranges (a rebalance): the
+        same set-up code as at the start, restored from every rank's own state in memory
+        as from a checkpoint, the particles then migrated to their new owners.  The objects
+        built for the new set-up refer to this simulation.  Collective."""
+        from petscmpm import balance
+        from petscmpm.io import checkpoint
+
+        self.run_state["ownership"] = balance.encode(ownership)
+        state = checkpoint.local_state(self)
+        kept = {k: self.__dict__[k] for k in self._KEPT if k in self.__dict__}
+        new = Simulation(self.reader, self.comm, handoff=state, ownership=ownership)
+        if self.writer is not None:
+            new.writer.adopt(self.writer)
+        self.__dict__.update(new.__dict__)
+        self.__dict__.update(kept)
+        new.__dict__ = self.__dict__  # what holds ``new`` (writer, couplings) sees this run
 
     def _check_start(self):
         """What would make the run finish without doing anything meaningful: a wave speed
@@ -646,6 +682,8 @@ class Simulation:
             "energy": self.energies(),
             "momentum": self.momenta(),
         }
+        if self.balance.interval:
+            self.summary["balance"] = self.balance.summary()
         if reason is not None:
             self.summary["reason"] = reason
         if self.writer is not None:
@@ -730,6 +768,24 @@ def _truncate_csv(path, step, mpi):
     keep = lines[:1] + [ln for ln in lines[1:] if float(ln.split(",", 1)[0]) < step]
     with open(path, "w") as fh:
         fh.writelines(keep)
+
+
+def _kept_ownership(mpi, handoff, restart, lo, hi, h, stencil):
+    """The ownership ranges a balanced run recorded (``run_state["ownership"]``) in the
+    state a stage hands on or the checkpoint a restart reads, if they fit this grid and
+    rank count; else None (PETSc's split).  Collective."""
+    from petscmpm import balance
+
+    text = ""
+    if handoff is not None and mpi.rank == 0:
+        text = handoff.get("run", {}).get("ownership", "")
+    elif handoff is None and restart:
+        from petscmpm.io import checkpoint
+
+        text = checkpoint.run_scalars(restart, mpi).get("ownership", "")
+    text = mpi.bcast(text, root=0)
+    nodes = [int(round((b - a) / h)) + 1 for a, b in zip(lo, hi, strict=True)]
+    return balance.decode(text, nodes, mpi.size, stencil)
 
 
 def _check_memory(lo, hi, h, ppc, dim):

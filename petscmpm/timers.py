@@ -8,7 +8,8 @@ import time
 
 from petsc4py import PETSc
 
-PHASES = ("Shape", "Filter", "P2G", "Grid update", "G2P", "Material", "Migration", "Output")
+PHASES = ("Shape", "Filter", "P2G", "Grid update", "G2P", "Material", "Migration", "Balance",
+          "Output")
 
 
 class PhaseTimers:

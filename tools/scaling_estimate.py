@@ -13,6 +13,8 @@ is that of the slowest rank:
              + allreduces x latency x log2(P)
 with the measured c_p, c_n and assumed network figures (printed).  Efficiency = the ideal
 time (all work / P on perfectly balanced ranks without communication) / the slowest rank's.
+Each rank count is estimated twice: PETSc's even ranges, and the ranges petscmpm.balance
+cuts from the particles per slab (its layout choice included).
 """
 
 from __future__ import annotations
@@ -69,15 +71,45 @@ def filled_cells(h):
     return yc[:, None] < top[None, :], M, N
 
 
-def estimate(h, P, ppc2=4):
-    filled, M, N = filled_cells(h)
-    m, n = petsc_layout(M, N, P)
-    rx, ry = ranges(M, m), ranges(N, n)
-    # particles per rank block: prefix sums of the filled map
+def balanced(filled, P, ppc2):
+    """The ranges petscmpm.balance cuts for this filled map (prefix sums of the particles
+    per slab along each axis, the layout with the smallest largest rank): (m, n, rx, ry)
+    as cell boundaries."""
+    from petscmpm.balance import layouts, split_slabs
+
+    N, M = filled.shape
+    cols, rows = ppc2 * filled.sum(0), ppc2 * filled.sum(1)
+    best = None
+    for m, n in layouts(P, 2):
+        sx = split_slabs(cols, m, GHOST) if m > 1 else np.array([M + 1])
+        sy = split_slabs(rows, n, GHOST) if n > 1 else np.array([N + 1])
+        if sx is None or sy is None:
+            continue
+        rx = np.minimum(np.concatenate([[0], np.cumsum(sx)]), M)
+        ry = np.minimum(np.concatenate([[0], np.cumsum(sy)]), N)
+        worst = _per_block(filled, rx, ry, ppc2).max()
+        if best is None or worst < best[0]:
+            best = (worst, m, n, rx, ry)
+    return best[1:]
+
+
+def _per_block(filled, rx, ry, ppc2):
+    """Particles per rank block of cell ranges rx (x) and ry (y): prefix sums."""
+    N, M = filled.shape
     cs = np.zeros((N + 1, M + 1))
     cs[1:, 1:] = np.cumsum(np.cumsum(filled, 0), 1)
-    per = ppc2 * (cs[np.ix_(ry[1:], rx[1:])] - cs[np.ix_(ry[:-1], rx[1:])]
-                  - cs[np.ix_(ry[1:], rx[:-1])] + cs[np.ix_(ry[:-1], rx[:-1])])
+    return ppc2 * (cs[np.ix_(ry[1:], rx[1:])] - cs[np.ix_(ry[:-1], rx[1:])]
+                   - cs[np.ix_(ry[1:], rx[:-1])] + cs[np.ix_(ry[:-1], rx[:-1])])
+
+
+def estimate(h, P, ppc2=4, balance=False):
+    filled, M, N = filled_cells(h)
+    if balance:
+        m, n, rx, ry = balanced(filled, P, ppc2)
+    else:
+        m, n = petsc_layout(M, N, P)
+        rx, ry = ranges(M, m), ranges(N, n)
+    per = _per_block(filled, rx, ry, ppc2)  # particles per rank block
     nx, ny = np.diff(rx)[None, :], np.diff(ry)[:, None]
     nodes = (nx + 1) * (ny + 1)
     halo = 2 * GHOST * (nx + ny) + 4 * GHOST * GHOST  # ghost nodes around a block
@@ -108,11 +140,12 @@ def main(argv=None):
           "communication [ms] | efficiency | balanced efficiency |")
     print("|---|---|---|---|---|---|---|---|---|")
     for P in (int(r) for r in a.ranks.split(",")):
-        e = estimate(h, P)
-        print(f"| {P} | {e['layout'][0]} x {e['layout'][1]} | {e['particles']:.3g} | "
-              f"{e['max_per_rank'] / e['mean_per_rank']:.2f} | {e['idle_ranks']} | "
-              f"{e['t_step']:.3g} | {1e3 * e['t_comm']:.3f} | {e['efficiency']:.2f} | "
-              f"{e['balanced_efficiency']:.3f} |")
+        for bal in (False, True):  # PETSc's even ranges, then petscmpm.balance's cuts
+            e = estimate(h, P, balance=bal)
+            print(f"| {P} | {'balanced ' if bal else ''}{e['layout'][0]} x {e['layout'][1]} "
+                  f"| {e['particles']:.3g} | {e['max_per_rank'] / e['mean_per_rank']:.2f} | "
+                  f"{e['idle_ranks']} | {e['t_step']:.3g} | {1e3 * e['t_comm']:.3f} | "
+                  f"{e['efficiency']:.2f} | {e['balanced_efficiency']:.3f} |")
 
 
 if __name__ == "__main__":

@@ -56,6 +56,24 @@ def collect(sim):
             "run": dict(getattr(sim, "run_state", {}))}
 
 
+def local_state(sim):
+    """The run's state as ``collect`` gives it, but every rank keeping its own particles
+    (``"kind": "local"``): the in-memory restart of a rebalance (petscmpm.balance), where no
+    rank may hold all particles.  The small per-rank dicts (stepper, couplings) are
+    allgathered, the case's is rank 0's, as a checkpoint holds them.  Collective."""
+    parts = sim.particles
+    names = sorted(parts.fields)
+    with parts.access(*names) as views:
+        fields = {n: np.array(v) for n, v in zip(names, views if len(names) > 1 else [views],
+                                                 strict=True)}
+    stepper = sim.stepper.checkpoint_state() if hasattr(sim.stepper, "checkpoint_state") \
+        else {}
+    return {"kind": "local", "fields": fields, "time": sim.time, "step": sim.step_count,
+            "stepper": sim.mpi.allgather(stepper), "case": sim.mpi.bcast(sim.case.state()),
+            "case_name": sim.case_name, "dim": sim.dim, "deleted": parts.deleted,
+            "migrated": sim.migrated, "run": dict(getattr(sim, "run_state", {}))}
+
+
 def piece_path(path, rank):
     """The per-rank piece ``rank`` of checkpoint ``path`` (STEM-<step>.h5)."""
     return f"{path[:-3]}_rank{rank:04d}.h5"
@@ -245,10 +263,14 @@ def restore(sim, state):
     meta = mpi.bcast(meta, root=0)
     if meta:
         raise UserError(f"option -mpm_restart: the state cannot continue this run: {meta}")
-    pieces = mpi.bcast(state.get("pieces") if mpi.rank == 0 else None, root=0)
+    local = state.get("kind") == "local"  # every rank holds its own share (local_state)
+    pieces = None if local else mpi.bcast(state.get("pieces") if mpi.rank == 0 else None,
+                                          root=0)
     same_layout = False
     chunks = None
-    if pieces:
+    if local:
+        mine, same_layout = state["fields"], True
+    elif pieces:
         mine, same_layout = _read_share(sim, pieces)
     elif mpi.rank == 0:
         fields = state["fields"]
@@ -261,7 +283,7 @@ def restore(sim, state):
             owner = grid.owner_rank_of_cells(grid.cell_of(fields["x"]))
             rows = [np.flatnonzero(owner == r) for r in range(mpi.size)]
         chunks = [{k: a[r] for k, a in fields.items()} for r in rows]
-    if not pieces:
+    if not pieces and not local:
         mine = mpi.scatter(chunks, root=0)
         same_layout = mpi.bcast(same_layout, root=0)
     n = mine["x"].shape[0]

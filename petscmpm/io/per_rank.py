@@ -8,7 +8,8 @@ OpenMPI, not the MPICH this code runs on; one file per rank needs neither.  Layo
     STEM_rank<k>.h5: /particles/<step>/{points, cells, id, <field>...}  (this rank's,
                      sorted by id)   /grid/<step>/{mass, velocity}   /grid_mesh/{points,
                      cells}: the rank's owned nodes plus the next rank's first layer, so
-                     that the pieces' cells tile the domain
+                     that the pieces' cells tile the domain (a rebalance moves the block:
+                     its mesh is /grid_mesh_<k>, named by each /grid/<step>'s "mesh")
     STEM.xdmf, STEM_grid.xdmf: a temporal collection of spatial collections, one uniform
                      grid per rank piece (empty pieces left out) — what ParaView reads.
 meshio's XDMF reader takes one uniform grid per step, so ``python -m petscmpm.convert``
@@ -90,24 +91,43 @@ class PerRankWriter:
                             "-mpm_output)")
         os.makedirs(os.path.dirname(os.path.abspath(self.h5name)), exist_ok=True)
         if not resuming:
-            pts, cells = _block_mesh(sim.grid, self.start, self.end)
             with h5py.File(self.h5name, "w") as f:
                 f.attrs["case"] = sim.case_name
                 f.attrs["dim"] = sim.dim
                 f.attrs["rank"], f.attrs["ranks"] = self.rank, self.size
-                gm = f.create_group("grid_mesh")
-                gm["points"], gm["cells"] = pts, cells
             # pieces of an earlier, wider run with this stem would join the index: remove
             if self.rank == 0:
                 k = self.size
                 while os.path.isfile(piece_name(stem, k)):
                     os.remove(piece_name(stem, k))
                     k += 1
-        nodes = self.end - self.start
-        ncells = int(np.prod(nodes - 1)) if sim.dim > 1 else int(nodes[0])
-        self.grid_counts = sim.mpi.gather((int(np.prod(nodes)), ncells), root=0)
+        self.mesh = self._mesh_group()
         self._set_complete()
         sim.mpi.Barrier()
+
+    def _mesh_group(self):
+        """The group of this rank's file holding the mesh of its present grid block,
+        written if no group has it yet: ``grid_mesh``, then ``grid_mesh_1``, ... as a
+        rebalance (petscmpm.balance) moves the block; each grid output names its mesh."""
+        import h5py
+
+        pts, cells = _block_mesh(self.sim.grid, self.start, self.end)
+        with h5py.File(self.h5name, "a") as f:
+            names = [k for k in f if k == "grid_mesh" or k.startswith("grid_mesh_")]
+            for k in names:
+                if f[k]["points"].shape == pts.shape and np.array_equal(f[k]["points"][...],
+                                                                         pts):
+                    return k
+            name = f"grid_mesh_{len(names)}" if names else "grid_mesh"
+            gm = f.create_group(name)
+            gm["points"], gm["cells"] = pts, cells
+        return name
+
+    def adopt(self, old):
+        """Continue the index of ``old`` (this run's writer before a rebuild on other
+        ownership ranges; this one's block mesh is already in the file).  Collective."""
+        self.steps = old.steps
+        self.incomplete = old.incomplete
 
     # ------------------------------------------------------------ state
     def _set_complete(self):
@@ -127,10 +147,15 @@ class PerRankWriter:
 
     def resume(self, step):
         """Keep the outputs before ``step`` in every piece.  Collective."""
+        import h5py
+
         kept = keep_steps_before(self.h5name, step)
-        counts = self.sim.mpi.gather([n for _, _, n in kept], root=0)
+        with h5py.File(self.h5name, "r") as f:
+            info = [(n, *_mesh_counts(f, f["grid"][f"{s:08d}"].attrs.get("mesh", "grid_mesh")))
+                    for s, _, n in kept]
+        info = self.sim.mpi.gather(info, root=0)
         if self.rank == 0:
-            self.steps = [(s, t, [c[k] for c in counts]) for k, (s, t, _) in enumerate(kept)]
+            self.steps = [(s, t, [c[k] for c in info]) for k, (s, t, _) in enumerate(kept)]
         self.incomplete = "running"
         self._set_complete()
         self.sim.mpi.Barrier()
@@ -177,8 +202,10 @@ class PerRankWriter:
                     gp[name] = xdmf_array(np.asarray(a[order], dtype=float), sim.dim)
                 gg = f.require_group("grid").create_group(key)
                 gg.attrs["time"] = time
+                gg.attrs["mesh"] = self.mesh
                 gg["mass"], gg["velocity"] = mass, _pad3(vel)
-        counts = sim.mpi.gather(int(order.shape[0]), root=0)
+                mesh = (self.mesh, *_mesh_counts(f, self.mesh))
+        counts = sim.mpi.gather((int(order.shape[0]), *mesh), root=0)
         if self.rank == 0:
             self.steps.append((step, time, counts))
             self._write_index()
@@ -192,9 +219,8 @@ class PerRankWriter:
         for step, time, counts in self.steps:
             key = f"{step:08d}"
             parts, blocks = [], []
-            for k, n in enumerate(counts):
+            for k, (n, mesh, nn, nc) in enumerate(counts):
                 h5 = os.path.basename(piece_name(self.stem, k))
-                nn, nc = self.grid_counts[k]
                 if n:
                     pre = f"{h5}:/particles/{key}"
                     attrs = [_attr(f"{pre}/id", "id", (n, 1), "Int"),
@@ -213,13 +239,13 @@ class PerRankWriter:
                         "</Grid>")
                 if dim == 2:
                     topo = (f'<Topology TopologyType="Quadrilateral" NumberOfElements="{nc}">'
-                            f'{_item(f"{h5}:/grid_mesh/cells", f"{nc} 4", "Int")}</Topology>')
+                            f'{_item(f"{h5}:/{mesh}/cells", f"{nc} 4", "Int")}</Topology>')
                 else:
                     topo = (f'<Topology TopologyType="Polyvertex" NumberOfElements="{nn}" '
                             f'NodesPerElement="1">'
-                            f'{_item(f"{h5}:/grid_mesh/cells", f"{nn} 1", "Int")}</Topology>')
+                            f'{_item(f"{h5}:/{mesh}/cells", f"{nn} 1", "Int")}</Topology>')
                 geo = (f'<Geometry GeometryType="XYZ">'
-                       f'{_item(f"{h5}:/grid_mesh/points", f"{nn} 3")}</Geometry>')
+                       f'{_item(f"{h5}:/{mesh}/points", f"{nn} 3")}</Geometry>')
                 blocks.append(
                     f'<Grid Name="rank{k}" GridType="Uniform">{topo}{geo}'
                     + _attr(f"{h5}:/grid/{key}/mass", "mass", (nn, 1))
@@ -231,6 +257,11 @@ class PerRankWriter:
                           f'CollectionType="Spatial"><Time Value="{time!r}"/>'
                           + "".join(blocks) + "</Grid>")
         write_indexes(self.stem, self.incomplete, pgrids, ggrids)
+
+
+def _mesh_counts(f, name):
+    """(nodes, cells) of the block mesh group ``name`` of an open piece."""
+    return int(f[name]["points"].shape[0]), int(f[name]["cells"].shape[0])
 
 
 def _attr(path, name, shape, number="Float"):

@@ -143,6 +143,12 @@ class OutputWriter:
             f.attrs["complete"] = int(self.incomplete is None)
             f.attrs["status"] = "finished" if self.incomplete is None else self.incomplete
 
+    def adopt(self, old):
+        """Continue what ``old`` (the writer of this run before a rebuild on other
+        ownership ranges) wrote: its steps stay in the index.  Collective."""
+        self.steps = old.steps
+        self.incomplete = old.incomplete
+
     def resume(self, step):
         """Continue the file of an interrupted run: keep its outputs before ``step`` (the
         restart step is written again), drop the later ones.  Collective."""
