@@ -131,3 +131,81 @@ def test_bad_balance_options_are_one_line_errors(extra, message):
     with pytest.raises(UserError, match=message) as err:
         run_case(opts)
     assert "\n" not in str(err.value)
+
+
+def test_a_balanced_run_restarts_bit_identical_on_its_ranges():
+    # Claim: a checkpoint records the balanced ownership ranges; a restart on the same
+    # ranks builds its grid on them, takes back its own rows and continues bit for bit
+    # where the uninterrupted balanced run ends (the even split would move the particles:
+    # round-off only).  Rebalanced at step 10 (all particles on one rank before), stopped
+    # at the checkpoint of step 100, continued to step 200 with the balancing still on.
+    import os
+    import shutil
+    import tempfile
+
+    tmp = COMM.bcast(tempfile.mkdtemp() if COMM.rank == 0 else None)
+    opts = {**COLLAPSE, "mpm_balance_interval": "10", "mpm_balance_tolerance": "1.05",
+            "mpm_max_steps": "200", "mpm_checkpoint_interval": "100"}
+    names = ["x", "v", "stress", "F"]
+    full = run_case({**opts, "mpm_checkpoint": os.path.join(tmp, "a")})
+    ref = COMM.bcast(full.gather_fields(names))
+    run_case({**opts, "mpm_checkpoint": os.path.join(tmp, "b"), "mpm_max_steps": "100"})
+    cont = run_case({**opts, "mpm_checkpoint": os.path.join(tmp, "c"),
+                     "mpm_restart": os.path.join(tmp, "b-100.h5")})
+    got = COMM.bcast(cont.gather_fields(names))
+    same = all(np.array_equal(ref[k], got[k]) for k in ref) and cont.step_count == 200
+    ranges = [list(r) for r in cont.grid.da.getOwnershipRanges()]
+    PETSc.Sys.Print(f"\nrestart of a balanced run: bit-identical {same}, ranges {ranges}, "
+                    f"rebalances before/after the restart {full.balance.rebalances}/"
+                    f"{cont.balance.rebalances}")
+    if COMM.rank == 0:
+        shutil.rmtree(tmp, ignore_errors=True)
+    assert all_true(same)
+
+
+def test_per_rank_output_follows_the_moving_blocks():
+    # Claim: with -mpm_output_layout per_rank a rebalance moves every rank's grid block;
+    # each grid output names the mesh of the block it was written on (grid_mesh, then
+    # grid_mesh_1, ...), the XDMF index points at those meshes with their sizes, and the
+    # merged grid of every step carries the particles' total mass (partition of unity,
+    # round-off 1e-12)
+    import os
+    import shutil
+    import tempfile
+    import xml.etree.ElementTree as ET
+
+    import h5py
+
+    from petscmpm.convert import steps
+    from petscmpm.io.per_rank import pieces
+
+    tmp = COMM.bcast(tempfile.mkdtemp() if COMM.rank == 0 else None)
+    stem = os.path.join(tmp, "c")
+    sim = run_case({**COLLAPSE, "mpm_balance_interval": "10", "mpm_balance_tolerance": "1.05",
+                    "mpm_max_steps": "60", "mpm_output": stem, "mpm_output_interval": "5",
+                    "mpm_output_layout": "per_rank"})
+    with sim.particles.access("mass") as m:
+        total = COMM.allreduce(float(m.sum()))
+    why = None
+    if COMM.rank == 0:
+        try:
+            meshes = set()
+            for k, name in enumerate(pieces(stem)):
+                with h5py.File(name, "r") as f:
+                    for key in f["grid"]:
+                        mesh = f["grid"][key].attrs["mesh"]
+                        meshes.add(mesh)
+                        assert f[mesh]["points"].shape[0] == f["grid"][key]["mass"].shape[0]
+            assert {"grid_mesh", "grid_mesh_1"} <= meshes, meshes
+            for g in ET.parse(stem + "_grid.xdmf").iter("DataItem"):
+                path = g.text.split(":", 1)[1]
+                if "mesh" in path:
+                    with h5py.File(os.path.join(tmp, g.text.split(":", 1)[0]), "r") as f:
+                        assert path in f, path
+            for key, _t, _p, _d, _gp, gd in steps(stem, grid=True):
+                assert abs(gd["mass"].sum() - total) <= 1e-12 * total, (key, gd["mass"].sum())
+        except Exception as exc:  # every rank must reach the bcast
+            why = repr(exc)
+        shutil.rmtree(tmp, ignore_errors=True)
+    why = COMM.bcast(why)
+    assert all_true(why is None), why

@@ -263,7 +263,8 @@ def restore(sim, state):
     meta = mpi.bcast(meta, root=0)
     if meta:
         raise UserError(f"option -mpm_restart: the state cannot continue this run: {meta}")
-    local = state.get("kind") == "local"  # every rank holds its own share (local_state)
+    # every rank holds its own share (local_state); read() gives rank 0 the state, None elsewhere
+    local = isinstance(state, dict) and state.get("kind") == "local"
     pieces = None if local else mpi.bcast(state.get("pieces") if mpi.rank == 0 else None,
                                           root=0)
     same_layout = False
