@@ -13,6 +13,11 @@ state pass over in memory as a restart would read them from a checkpoint
 owners.  Nothing that persists between explicit steps lives on the grid, so the rebuilt
 run differs from the unbalanced one only in who sums what (round-off).
 
+``-mpm_balance_weight time`` balances measured work instead of counts: each particle weighs
+its rank's compute seconds per particle since the last check (a Mohr-Coulomb return on a
+yielding point costs several elastic updates), so the cuts follow the expensive region;
+the trigger then compares the ranks' compute seconds.
+
 The rank layout (ranks per axis) is chosen again at each rebalance among the
 factorisations of the rank count: the one whose ranges give the smallest largest count
 (each candidate's counts are exact: every rank classifies its particles, one allreduce of
@@ -32,12 +37,19 @@ from petscmpm.options import Option
 
 OPTIONS = (
     Option("mpm_balance_interval", "int", 0, "dynamic load balancing: every K steps compare "
-           "the ranks' particle counts and, above the tolerance, cut new DMDA ownership "
-           "ranges from the particles per grid slab and rebuild the grid (0 = never; "
-           "explicit and genalpha steppers)", minimum=0),
-    Option("mpm_balance_tolerance", "real", 1.2, "rebalance when the largest rank's particle "
-           "count exceeds this times the mean", minimum=1.0),
+           "the ranks' loads and, above the tolerance, cut new DMDA ownership ranges from "
+           "the particles per grid slab and rebuild the grid (0 = never; explicit and "
+           "genalpha steppers; docs/balance.md)", minimum=0),
+    Option("mpm_balance_tolerance", "real", 1.2, "rebalance when the largest rank's load "
+           "exceeds this times the mean", minimum=1.0),
+    Option("mpm_balance_weight", "choice", "particles", "the load balanced: particles (each "
+           "counts 1) or time (each weighs its rank's measured compute time per particle "
+           "since the last check: plastic points cost more than elastic ones)",
+           choices=("particles", "time")),
 )
+# the phases whose time is a rank's own work (no collective inside that waits for others
+# beyond the P2G/G2P ghost exchange)
+COMPUTE_PHASES = ("Shape", "Filter", "P2G", "Grid update", "G2P", "Material")
 STEPPERS = ("explicit", "genalpha")
 
 
@@ -85,9 +97,25 @@ class LoadBalance:
             raise UserError(f"option -mpm_balance_interval: value {self.interval} is not "
                             f"allowed with -mpm_stepper {sim.stepper.name}; balancing "
                             f"rebuilds the grid between explicit steps ({'|'.join(STEPPERS)})")
+        self.weight = reader.get("mpm_balance_weight") if self.interval else "particles"
         self.history = []  # (step, time, max/mean before, after or None)
         self.rebalances = 0
         self.seconds = 0.0
+        self._work0 = 0.0  # this rank's compute seconds at the last check
+
+    def _loads(self, sim):
+        """Every rank's load and this rank's weight per particle: the particle counts and
+        1, or (time) the compute seconds since the last check and those per particle.
+        Collective."""
+        n = sim.particles.local_size
+        if self.weight == "particles":
+            return np.asarray(sim.mpi.allgather(float(n))), 1.0
+        work = sum(sim.timers.seconds.get(k, 0.0) for k in COMPUTE_PHASES)
+        spent, self._work0 = work - self._work0, work
+        loads = np.asarray(sim.mpi.allgather(spent))
+        if loads.sum() <= 0.0:  # nothing measured yet (the first step is not timed)
+            return np.asarray(sim.mpi.allgather(float(n))), 1.0
+        return loads, spent / max(n, 1)
 
     def due(self, step):
         return bool(self.interval) and step % self.interval == 0
@@ -99,13 +127,14 @@ class LoadBalance:
         mean = counts.mean()
         return float(counts.max() / mean) if mean > 0 else 1.0
 
-    def ownership(self, sim):
-        """Ownership ranges (nodes per rank per axis) that balance the particles, or None
-        when no layout beats the present one.  Collective."""
+    def ownership(self, sim, weight=1.0):
+        """Ownership ranges (nodes per rank per axis) that balance the particles, each
+        weighing ``weight`` (this rank's), or None when no layout fits.  Collective."""
         grid, mpi = sim.grid, sim.mpi
         with sim.particles.access(sim.particles.position_field) as x:
             cells = grid.cell_of(np.asarray(x))
-        hist = [np.bincount(cells[:, d], minlength=grid.ncells[d]).astype(np.float64)
+        w = np.full(cells.shape[0], float(weight))
+        hist = [np.bincount(cells[:, d], weights=w, minlength=grid.ncells[d])
                 for d in range(grid.dim)]
         hist = [_sum(mpi, h) for h in hist]
         need = max(grid.stencil_width, 1)
@@ -122,7 +151,7 @@ class LoadBalance:
                 ends = np.cumsum(sizes[d])
                 rank += stride * np.searchsorted(ends, cells[:, d], side="right")
                 stride *= procs[d]
-            counts = _sum(mpi, np.bincount(rank, minlength=mpi.size).astype(np.float64))
+            counts = _sum(mpi, np.bincount(rank, weights=w, minlength=mpi.size))
             worst = counts.max()
             if best is None or worst < best[0]:
                 best = (worst, sizes)
@@ -133,30 +162,36 @@ class LoadBalance:
     def maybe_rebalance(self, sim):
         """At a due step: rebuild ``sim`` on balanced ranges if the imbalance exceeds the
         tolerance.  Collective."""
+        loads, weight = self._loads(sim)
+        load = float(loads.max() / loads.mean()) if loads.mean() > 0 else 1.0
         before = self.imbalance(sim)
-        if before <= self.tolerance:
-            self.history.append((sim.step_count, sim.time, before, None))
+        if load <= self.tolerance:
+            self.history.append((sim.step_count, sim.time, before, None, load))
             return False
         t0 = wallclock.perf_counter()
-        ranges = self.ownership(sim)
+        ranges = self.ownership(sim, weight)
         if ranges is None or ranges == [tuple(int(v) for v in o)
                                         for o in sim.grid.da.getOwnershipRanges()]:
-            self.history.append((sim.step_count, sim.time, before, None))
+            self.history.append((sim.step_count, sim.time, before, None, load))
             return False
         sim.rebuild(ranges)
         after = self.imbalance(sim)
         self.rebalances += 1
         self.seconds += wallclock.perf_counter() - t0
-        self.history.append((sim.step_count, sim.time, before, after))
+        self.history.append((sim.step_count, sim.time, before, after, load))
         return True
 
     def summary(self):
         """The imbalance over time and the rebalances' number and cost."""
         return {"interval": self.interval, "tolerance": self.tolerance,
-                "rebalances": self.rebalances, "rebalance_wall_s": self.seconds,
+                "weight": self.weight, "rebalances": self.rebalances,
+                "rebalance_wall_s": self.seconds,
                 "imbalance_max": max((h[2] for h in self.history), default=1.0),
-                "history": [{"step": s, "time": t, "imbalance": b, "after": a}
-                            for s, t, b, a in self.history]}
+                # imbalance: particles, max / mean; after: the same after a rebalance;
+                # load: the balanced measure's (= imbalance by particles; by time the
+                # compute seconds since the last check)
+                "history": [{"step": s, "time": t, "imbalance": b, "after": a, "load": q}
+                            for s, t, b, a, q in self.history]}
 
 
 def _sum(mpi, a):

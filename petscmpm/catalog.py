@@ -12,6 +12,7 @@ def declare_all(reader):
     """Declare the core options and those of every registered plugin on ``reader``."""
     from dataclasses import replace
 
+    from petscmpm.balance import OPTIONS as BALANCE_OPTIONS
     from petscmpm.bodies import body_options
     from petscmpm.element import OPTIONS as ELEMENT_OPTIONS
     from petscmpm.errors import OptionError
@@ -30,8 +31,8 @@ def declare_all(reader):
     registry = Registry()
     reader.declare(*core_options(registry))
     reader.declare(*ELASTIC_OPTIONS, *FILTER_OPTIONS, *IMLS_OPTIONS, *ELEMENT_OPTIONS,
-                   *BIOT_OPTIONS, *FIELD_OPTIONS, *WATER_OPTIONS, CONTACT_FRICTION,
-                   CONTACT_GAP)
+                   *BIOT_OPTIONS, *FIELD_OPTIONS, *WATER_OPTIONS, *BALANCE_OPTIONS,
+                   CONTACT_FRICTION, CONTACT_GAP)
     # the scene's per-body and per-region templates (NAME: a body or region name)
     reader.declare(*body_options("body_NAME_", 2, registry.names("materials")))
     reader.declare(

@@ -673,6 +673,9 @@ class Simulation:
             "particle_steps_per_s": self.particles.global_size * loop_steps / loop_time,
             "phase_time_s": {k: self.mpi.allreduce(v, op=_max()) for k, v in
                              self.timers.seconds.items()},
+            # the least-loaded rank's: max / min is the phase's work imbalance
+            "phase_time_min_s": {k: self.mpi.allreduce(v, op=_min()) for k, v in
+                                 self.timers.seconds.items()},
             "particle_field_bytes": self.particles.field_bytes(),
             # the process's peak resident memory, largest over the ranks (getrusage: KiB)
             "peak_rss_mib_per_rank": self.mpi.allreduce(

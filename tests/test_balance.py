@@ -190,7 +190,7 @@ def test_per_rank_output_follows_the_moving_blocks():
     if COMM.rank == 0:
         try:
             meshes = set()
-            for k, name in enumerate(pieces(stem)):
+            for name in pieces(stem):
                 with h5py.File(name, "r") as f:
                     for key in f["grid"]:
                         mesh = f["grid"][key].attrs["mesh"]

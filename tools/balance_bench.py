@@ -3,7 +3,7 @@
 particle imbalance (largest / mean) over the run and the wall time.
 
     .venv/bin/python tools/balance_bench.py [--ranks 2,4] [--h 0.0025] [--final-time 0.5]
-        [--interval 50] [--tolerance 1.1]
+        [--interval 50] [--tolerance 1.1] [--weights particles,time]
 
 Each configuration runs as its own mpiexec job, one after the other (the ratio of two
 runs of one invocation is the figure: this machine is shared).  With more ranks than
@@ -29,7 +29,7 @@ def run(ranks, h, final_time, balance, out):
             "-mpm_monitor", "0", "-mpm_summary", out]
     if balance:
         args += ["-mpm_balance_interval", str(balance[0]), "-mpm_balance_tolerance",
-                 str(balance[1])]
+                 str(balance[1]), "-mpm_balance_weight", balance[2]]
     else:  # the imbalance of the even split, measured (every 50 steps, never acted on)
         args += ["-mpm_balance_interval", "50", "-mpm_balance_tolerance", "1e9"]
     subprocess.run(args, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
@@ -44,26 +44,29 @@ def main(argv=None):
     ap.add_argument("--final-time", type=float, default=0.5)
     ap.add_argument("--interval", type=int, default=50)
     ap.add_argument("--tolerance", type=float, default=1.1)
+    ap.add_argument("--weights", default="particles,time")
     a = ap.parse_args(argv)
-    print("| ranks | balancing | particles | steps | imbalance mean / max over the run | "
-          "rebalances (wall) | wall [s] | speed-up |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| ranks | balancing | particles | steps | particles max / mean: mean, max over the "
+          "run | Material phase max / min rank | rebalances (wall) | wall [s] | speed-up |")
+    print("|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for r in (int(v) for v in a.ranks.split(",")):
-            walls = {}
-            for bal in (None, (a.interval, a.tolerance)):
+            base = None
+            for bal in [None] + [(a.interval, a.tolerance, w) for w in a.weights.split(",")]:
                 s = run(r, a.h, a.final_time, bal, os.path.join(tmp, "s.json"))
                 b = s["balance"]
                 # the imbalance the steps ran with: after a rebalance, its new value
                 seen = [h["after"] if h["after"] is not None else h["imbalance"]
                         for h in b["history"]]
-                walls[bal is not None] = s["wall_time_s"]
-                what = f"every {a.interval} steps, tolerance {a.tolerance}" if bal else "off"
-                gain = walls[False] / walls[True] if bal else 1.0
+                base = base or s["wall_time_s"]
+                what = (f"{bal[2]}, every {bal[0]} steps, tolerance {bal[1]}" if bal
+                        else "off")
+                mat = s["phase_time_s"]["Material"] / max(s["phase_time_min_s"]["Material"],
+                                                          1e-9)
                 print(f"| {r} | {what} | {s['particles']} | {s['steps']} | "
-                      f"{sum(seen) / len(seen):.2f} / {max(seen):.2f} | {b['rebalances']} "
-                      f"({b['rebalance_wall_s']:.2f} s) | {s['wall_time_s']:.1f} | "
-                      f"{gain:.2f} |", flush=True)
+                      f"{sum(seen) / len(seen):.2f} / {max(seen):.2f} | {mat:.2f} | "
+                      f"{b['rebalances']} ({b['rebalance_wall_s']:.2f} s) | "
+                      f"{s['wall_time_s']:.1f} | {base / s['wall_time_s']:.2f} |", flush=True)
 
 
 if __name__ == "__main__":
