@@ -35,18 +35,22 @@ def test_slab_cuts_put_every_rank_within_one_slab_of_the_mean():
     assert split_slabs(np.ones(3), 3, 2) is None
 
 
-def test_balancing_changes_nothing_but_who_computes():
+@pytest.mark.parametrize("weight", ["particles", "time"])
+def test_balancing_changes_nothing_but_who_computes(weight):
     # Claim: a collapsing column balanced every 10 steps (tolerance 1.05) ends with the
     # particle fields of the same run without balancing to round-off (bound 1e-12 relative
     # to each field's largest value: the partition only changes the order of the sums over
     # a node's particles, as between rank counts, tests/test_migration.py), and every
     # rebalance leaves the largest rank's count within 1.25 of the mean (a layout along one
-    # axis: within one cell slab of the mean, the slabs here a few % of the particles)
+    # axis: within one cell slab of the mean, the slabs here a few % of the particles).
+    # Weighed by measured time the cuts follow the compute seconds, not the counts: the
+    # same fields, and at least one rebalance (the 1.25 bound is the counts' promise)
     names = ["x", "v", "stress", "F"]
     plain = run_case(COLLAPSE)
     ref = plain.gather_fields(names)
     before = plain.summary
-    bal = run_case({**COLLAPSE, "mpm_balance_interval": "10", "mpm_balance_tolerance": "1.05"})
+    bal = run_case({**COLLAPSE, "mpm_balance_interval": "10", "mpm_balance_tolerance": "1.05",
+                    "mpm_balance_weight": weight})
     got = bal.gather_fields(names)
     s = bal.summary["balance"]
     after = [h["after"] for h in s["history"] if h["after"] is not None]
@@ -56,15 +60,15 @@ def test_balancing_changes_nothing_but_who_computes():
         worst = max(float(np.abs(got[k] - ref[k]).max() / max(np.abs(ref[k]).max(), 1e-300))
                     for k in names)
     worst = COMM.bcast(worst)
-    PETSc.Sys.Print(f"\n{COMM.size} ranks: {s['rebalances']} rebalances in {bal.step_count} "
-                    f"steps ({s['rebalance_wall_s']:.3f} s), imbalance before "
+    PETSc.Sys.Print(f"\n{COMM.size} ranks, {weight}: {s['rebalances']} rebalances in "
+                    f"{bal.step_count} steps ({s['rebalance_wall_s']:.3f} s), imbalance before "
                     f"{s['history'][0]['imbalance']:.3f}, after {after}, largest difference "
                     f"{worst:.3g}; wall {before['wall_time_s']:.2f} -> "
                     f"{bal.summary['wall_time_s']:.2f} s")
     assert bal.step_count == plain.step_count
     assert worst <= 1e-12
     if COMM.size > 1:
-        assert s["rebalances"] >= 1 and max(after) <= 1.25
+        assert s["rebalances"] >= 1 and (weight == "time" or max(after) <= 1.25)
 
 
 def test_three_oversubscribed_ranks_balance_to_the_one_rank_answer():
