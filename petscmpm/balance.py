@@ -2,8 +2,8 @@
 
 A landslide moves its mass across the domain; with the DMDA's even split the ranks under
 the source area go idle while those under the debris carry it.  Every
-``-mpm_balance_interval`` steps the ranks compare their particle counts; when the largest
-exceeds ``-mpm_balance_tolerance`` times the mean, new ownership ranges are cut from the
+``-mpm_balance_interval`` steps the ranks compare their loads (particle counts); when the
+largest exceeds ``-mpm_balance_tolerance`` times the mean, new ownership ranges are cut from the
 particles per grid slab along each axis (prefix sums of the slab counts, every rank keeping
 at least the stencil's width of nodes), and the simulation is rebuilt on them: the grid, its
 vectors and every object that holds grid layout (stepper, assembly, couplings, filter,
@@ -33,6 +33,7 @@ import time as wallclock
 import numpy as np
 
 from petscmpm.errors import UserError
+from petscmpm.grid import owner_of_cells
 from petscmpm.options import Option
 
 OPTIONS = (
@@ -104,18 +105,17 @@ class LoadBalance:
         self._work0 = 0.0  # this rank's compute seconds at the last check
 
     def _loads(self, sim):
-        """Every rank's load and this rank's weight per particle: the particle counts and
-        1, or (time) the compute seconds since the last check and those per particle.
-        Collective."""
+        """Every rank's particle count and load, and this rank's weight per particle: the
+        counts and 1, or (time) the compute seconds since the last check and those per
+        particle.  Collective (one allgather)."""
         n = sim.particles.local_size
-        if self.weight == "particles":
-            return np.asarray(sim.mpi.allgather(float(n))), 1.0
         work = sum(sim.timers.seconds.get(k, 0.0) for k in COMPUTE_PHASES)
         spent, self._work0 = work - self._work0, work
-        loads = np.asarray(sim.mpi.allgather(spent))
-        if loads.sum() <= 0.0:  # nothing measured yet (the first step is not timed)
-            return np.asarray(sim.mpi.allgather(float(n))), 1.0
-        return loads, spent / max(n, 1)
+        counts, loads = np.asarray(sim.mpi.allgather((float(n), spent))).T
+        # by particles, or before anything was measured (the first step is not timed)
+        if self.weight == "particles" or loads.sum() <= 0.0:
+            return counts, counts, 1.0
+        return counts, loads, spent / max(n, 1)
 
     def due(self, step):
         return bool(self.interval) and step % self.interval == 0
@@ -123,9 +123,7 @@ class LoadBalance:
     @staticmethod
     def imbalance(sim):
         """Largest rank's particle count over the mean (1 for an empty run).  Collective."""
-        counts = np.asarray(sim.mpi.allgather(sim.particles.local_size), dtype=np.float64)
-        mean = counts.mean()
-        return float(counts.max() / mean) if mean > 0 else 1.0
+        return _ratio(np.asarray(sim.mpi.allgather(float(sim.particles.local_size))))
 
     def ownership(self, sim, weight=1.0):
         """Ownership ranges (nodes per rank per axis) that balance the particles, each
@@ -145,12 +143,7 @@ class LoadBalance:
                      for d in range(grid.dim)]
             if any(s is None for s in sizes):
                 continue
-            rank = np.zeros(cells.shape[0], dtype=np.int64)
-            stride = 1
-            for d in range(grid.dim):  # the owner rank of each particle's cell, as Grid's
-                ends = np.cumsum(sizes[d])
-                rank += stride * np.searchsorted(ends, cells[:, d], side="right")
-                stride *= procs[d]
+            rank = owner_of_cells(cells, [np.cumsum(sz) for sz in sizes])
             counts = _sum(mpi, np.bincount(rank, weights=w, minlength=mpi.size))
             worst = counts.max()
             if best is None or worst < best[0]:
@@ -162,9 +155,8 @@ class LoadBalance:
     def maybe_rebalance(self, sim):
         """At a due step: rebuild ``sim`` on balanced ranges if the imbalance exceeds the
         tolerance.  Collective."""
-        loads, weight = self._loads(sim)
-        load = float(loads.max() / loads.mean()) if loads.mean() > 0 else 1.0
-        before = self.imbalance(sim)
+        counts, loads, weight = self._loads(sim)
+        load, before = _ratio(loads), _ratio(counts)
         if load <= self.tolerance:
             self.history.append((sim.step_count, sim.time, before, None, load))
             return False
@@ -192,6 +184,12 @@ class LoadBalance:
                 # compute seconds since the last check)
                 "history": [{"step": s, "time": t, "imbalance": b, "after": a, "load": q}
                             for s, t, b, a, q in self.history]}
+
+
+def _ratio(loads):
+    """Largest over mean (1 when there is nothing)."""
+    mean = loads.mean()
+    return float(loads.max() / mean) if mean > 0 else 1.0
 
 
 def _sum(mpi, a):

@@ -118,13 +118,7 @@ class Grid:
 
     def owner_rank_of_cells(self, cells):
         """Rank that owns each cell; ``cells`` has shape (n, dim) of integer cell indices."""
-        rank = np.zeros(cells.shape[0], dtype=np.int64)
-        stride = 1
-        for d in range(self.dim):
-            pd = np.searchsorted(self._own_ends[d], cells[:, d], side="right")
-            rank += pd * stride
-            stride *= self._proc_sizes[d]
-        return rank
+        return owner_of_cells(cells, self._own_ends)
 
     def owned_cells(self):
         """Integer index ranges (start, end) per direction of the cells this rank owns."""
@@ -159,6 +153,17 @@ class Grid:
         """Cell index per particle (n, dim); a point on the upper face belongs to the last cell."""
         c = np.floor((x - self.lo) / self.h).astype(np.int64)
         return np.clip(c, 0, np.array(self.ncells, dtype=np.int64) - 1)
+
+
+def owner_of_cells(cells, own_ends):
+    """Rank owning each cell (n, dim) under the cumulative node ownership ``own_ends`` per
+    direction (a cell is its lower-left node's; ranks numbered x fastest)."""
+    rank = np.zeros(cells.shape[0], dtype=np.int64)
+    stride = 1
+    for d, ends in enumerate(own_ends):
+        rank += stride * np.searchsorted(ends, cells[:, d], side="right")
+        stride *= len(ends)
+    return rank
 
 
 def proc_layout(nnodes, size, stencil):
