@@ -1,8 +1,10 @@
 """Axis-aligned vibration manufactured solution (seed §5.4.1, eq. 148-151; Steffen et al. 2008).
 
-On the unit bar (1D) or the unit square (2D), with c = sqrt(E / rho_0):
+On the unit bar (1D), the unit square (2D) or the unit cube (3D), with c = sqrt(E / rho_0):
     u_x = A sin(2 pi X) sin(c pi t)                   (eq. 148)
     u_y = A sin(2 pi Y) sin(c pi t + pi)              (2D form)
+    u_z = A sin(2 pi Z) sin(c pi t + pi/2)            (3D: eq. 148 component by component;
+                                                       the third phase makes each axis differ)
 F is diagonal, F_aa = 1 + 2 pi A cos(2 pi X_a) sin(c pi t + phi_a) (eq. 150), and the body
 force that makes this an exact solution of rho_0 u_tt = Div P + rho_0 b with the
 neo-Hookean P (eq. 145) is, per component (eq. 151 generalised to lambda != 0):
@@ -20,6 +22,7 @@ import numpy as np
 
 from cases.errors import rms_errors
 from petscmpm.case import Case
+from petscmpm.grid import FACES
 from petscmpm.options import Option
 from petscmpm.particles import REAL
 
@@ -31,19 +34,19 @@ OPTIONS = (
 class MMSVibration(Case):
     name = "mms_vibration"
     prefix = "mms_"
-    dims = (1, 2)
+    dims = (1, 2, 3)
     default_material = "neo_hookean"
 
     def __init__(self, reader, dim):
         super().__init__(reader, dim)
         reader.declare(*OPTIONS)
         self.A = reader.get("mms_amplitude")
-        self.phase = np.array([0.0, math.pi][:dim])
+        self.phase = np.array([0.0, math.pi, 0.5 * math.pi][:dim])
 
     def boundary_conditions(self):
-        # u_a = 0 on the faces normal to a: fixed ends in 1D, rollers on the square
+        # u_a = 0 on the faces normal to a: fixed ends in 1D, rollers on the square and cube
         kind = "fixed" if self.dim == 1 else "roller"
-        return {f: kind for f in ("xmin", "xmax", "ymin", "ymax")[: 2 * self.dim]}
+        return {f: kind for f in FACES[: 2 * self.dim]}
 
     def fields(self):
         return [("X0", self.dim, REAL), ("body_force", self.dim, REAL)]

@@ -33,7 +33,7 @@ import time as wallclock
 import numpy as np
 
 from petscmpm.errors import UserError
-from petscmpm.grid import owner_of_cells
+from petscmpm.grid import factorizations, owner_of_cells
 from petscmpm.options import Option
 
 OPTIONS = (
@@ -78,13 +78,6 @@ def split_slabs(counts, parts, min_nodes):
     if cuts[0] < 0 or np.any(sizes < min_nodes):
         return None
     return sizes
-
-
-def layouts(size, dim):
-    """Every (ranks along x, ranks along y) with product ``size`` (1D: (size,))."""
-    if dim == 1:
-        return [(size,)]
-    return [(q, size // q) for q in range(1, size + 1) if size % q == 0]
 
 
 class LoadBalance:
@@ -137,7 +130,7 @@ class LoadBalance:
         hist = [_sum(mpi, h) for h in hist]
         need = max(grid.stencil_width, 1)
         best = None
-        for procs in layouts(mpi.size, grid.dim):
+        for procs in factorizations(mpi.size, grid.dim):
             sizes = [split_slabs(hist[d], procs[d], need) if procs[d] > 1
                      else np.array([grid.nnodes[d]], dtype=np.int64)
                      for d in range(grid.dim)]

@@ -1,7 +1,7 @@
-"""The background grid: a uniform DMDA in 1D or 2D, its ghost layout and boundary conditions.
+"""The background grid: a uniform DMDA in 1D, 2D or 3D, its ghost layout and boundary conditions.
 
 Nodes sit at ``lo + i*h``; cell ``c`` spans nodes ``c .. c+1`` in each direction and is owned
-by the rank that owns its lower-left node, so a particle's owner follows from its cell.
+by the rank that owns its lowest-corner node, so a particle's owner follows from its cell.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from petsc4py import PETSc
 
 from petscmpm.errors import UserError
 
-FACES = ("xmin", "xmax", "ymin", "ymax")
+FACES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
 BC_KINDS = ("free", "roller", "fixed")
 
 
@@ -110,11 +110,16 @@ class Grid:
     def owned_local_nodes(self):
         """Ghosted-local index of each owned node, in the owned (global) order (x fastest)."""
         gs, gm = self.ghost_start, self.ghost_size
-        os_, oe = self.owned_start, self.owned_end
-        if self.dim == 1:
-            return (np.arange(os_[0], oe[0]) - gs[0]).astype(np.int64)
-        ii, jj = np.meshgrid(np.arange(os_[0], oe[0]) - gs[0], np.arange(os_[1], oe[1]) - gs[1])
-        return (ii + jj * gm[0]).reshape(-1).astype(np.int64)
+        axes = [np.arange(self.owned_start[d], self.owned_end[d]) - gs[d]
+                for d in range(self.dim)]
+        local = np.zeros([len(a) for a in axes[::-1]], dtype=np.int64)
+        stride = 1
+        for d in range(self.dim):  # index = i + j gx + k gx gy, slowest direction first
+            shape = [1] * self.dim
+            shape[self.dim - 1 - d] = len(axes[d])
+            local += axes[d].reshape(shape) * stride
+            stride *= int(gm[d])
+        return local.reshape(-1)
 
     def owner_rank_of_cells(self, cells):
         """Rank that owns each cell; ``cells`` has shape (n, dim) of integer cell indices."""
@@ -167,10 +172,11 @@ def owner_of_cells(cells, own_ends):
 
 
 def proc_layout(nnodes, size, stencil):
-    """Ranks per direction for the DMDA: PETSc's own choice (2D: m = round(sqrt(M size / N))
-    lowered to a divisor of size, swapped with n when M > N and m < n) when every rank then
-    owns at least ``stencil`` nodes in each direction split over several ranks, else the
-    squarest layout that does, else None."""
+    """Ranks per direction for the DMDA: in 2D PETSc's own choice (m = round(sqrt(M size /
+    N)) lowered to a divisor of size, swapped with n when M > N and m < n) when every rank
+    then owns at least ``stencil`` nodes in each direction split over several ranks, else
+    the squarest layout that does; in 3D the layout with the fewest ghost nodes (the least
+    block surface) among those that fit; None if none fits."""
     need = max(stencil, 1)
 
     def fits(p):  # PETSc's rule: a direction split over q > 1 ranks needs n/q >= s
@@ -178,6 +184,15 @@ def proc_layout(nnodes, size, stencil):
 
     if len(nnodes) == 1:
         return (size,) if fits((size,)) else None
+    if len(nnodes) == 3:
+        ok = [p for p in factorizations(size, 3) if fits(p)]
+
+        def surface(p):  # faces of one block, nodes: what its ghost exchange moves
+            b = [n / q for n, q in zip(nnodes, p, strict=True)]
+            # ties: split the slowest direction first (a contiguous owned block, ghosts.py)
+            return (b[0] * b[1] + b[1] * b[2] + b[0] * b[2], [-q for q in p[::-1]])
+
+        return min(ok, key=surface) if ok else None
     M, N = nnodes
     m = max(int(0.5 + (M * size / N) ** 0.5), 1)
     while size % m:
@@ -190,3 +205,11 @@ def proc_layout(nnodes, size, stencil):
     options = [(q, size // q) for q in range(1, size + 1) if size % q == 0]
     ok = [p for p in options if fits(p)]
     return min(ok, key=lambda p: abs(M / p[0] - N / p[1])) if ok else None
+
+
+def factorizations(size, dim):
+    """Every way to write ``size`` as a product of ``dim`` ranks per direction (tuples)."""
+    if dim == 1:
+        return [(size,)]
+    return [(q, *rest) for q in range(1, size + 1) if size % q == 0
+            for rest in factorizations(size // q, dim - 1)]

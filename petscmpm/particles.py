@@ -256,10 +256,9 @@ def lattice_points(grid, k, block=0):
     cells = np.stack(np.meshgrid(*axes[::-1], indexing="ij")[::-1], -1).reshape(-1, dim)
     sub = np.stack(np.meshgrid(*[np.arange(k)] * dim, indexing="ij")[::-1], -1).reshape(-1, dim)
     X = (grid.lo + h * (cells[:, None, :] + (sub[None, :, :] + 0.5) / k)).reshape(-1, dim)
-    cell_flat = cells[:, 0].astype(np.int64)
-    if dim == 2:
-        cell_flat = cell_flat + cells[:, 1] * grid.ncells[0]
-    sub_flat = sub[:, 0] + (sub[:, 1] * k if dim == 2 else 0)
+    cstride = np.cumprod([1, *grid.ncells[:-1]]).astype(np.int64)  # x fastest
+    cell_flat = cells.astype(np.int64) @ cstride
+    sub_flat = sub.astype(np.int64) @ (k ** np.arange(dim, dtype=np.int64))
     ids = (block + cell_flat[:, None] * k**dim + sub_flat[None, :]).reshape(-1)
     return X, ids
 

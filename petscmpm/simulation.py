@@ -15,7 +15,7 @@ import time as wallclock
 import numpy as np
 from petsc4py import PETSc
 
-from petscmpm import transfer
+from petscmpm import dimensions, transfer
 from petscmpm.errors import UserError
 from petscmpm.grid import FACES, Grid
 from petscmpm.options import Option
@@ -29,7 +29,8 @@ def core_options(registry):
     return (
         Option("mpm_case", "choice", "mms_vibration", "scene to run",
                choices=registry.names("cases")),
-        Option("mpm_dim", "choice", "1", "spatial dimension", choices=("1", "2")),
+        Option("mpm_dim", "choice", "1", "spatial dimension (3D: petscmpm.dimensions)",
+               choices=("1", "2", "3")),
         Option("mpm_h", "real", 0.125, "cell size h [m]", minimum=0.0, strict_min=True),
         Option("mpm_ppc", "int", 2, "particles per cell per direction", minimum=1, maximum=8),
         Option("mpm_shape", "choice", "linear", "shape functions",
@@ -139,13 +140,17 @@ class Simulation:
         self.h = get("mpm_h")
         self.ppc = get("mpm_ppc")
         self.shape_name = get("mpm_shape")
-        self.shape = self.registry.get("shapes", self.shape_name, "mpm_shape")(
-            reader, self.dim, self.ppc)
+        shape_cls = self.registry.get("shapes", self.shape_name, "mpm_shape")
+        dimensions.require(self.registry, "shapes", "mpm_shape", self.shape_name, shape_cls,
+                           self.dim)
+        self.shape = shape_cls(reader, self.dim, self.ppc)
         self.material = self.case.material_set()
         if self.material is None:
             mat_name = get("mpm_material") or self.case.default_material
-            self.material = self.registry.get("materials", mat_name, "mpm_material")(
-                reader, self.dim, self.case.material_parameters())
+            mat_cls = self.registry.get("materials", mat_name, "mpm_material")
+            dimensions.require(self.registry, "materials", "mpm_material", mat_name, mat_cls,
+                               self.dim)
+            self.material = mat_cls(reader, self.dim, self.case.material_parameters())
         case_end = self.case.final_time(self.material) if hasattr(self.case, "final_time") else None
         if case_end is not None and reader.is_set("mpm_final_time"):
             raise UserError(f"option -mpm_final_time: value {get('mpm_final_time'):g} is not "
@@ -183,6 +188,7 @@ class Simulation:
             v = get(f"mpm_bc_{f}")
             if v:
                 bcs[f] = parse_bc(f"mpm_bc_{f}", v)
+        dimensions.check_features(reader, self.dim, bcs)
         lo, hi = self.case.domain()
         from petscmpm import axisymmetry
 
@@ -191,6 +197,8 @@ class Simulation:
         if self.geometry.hoop:
             self.geometry.adopt_materials(self.material)
         stepper_cls = self.registry.get("steppers", get("mpm_stepper"), "mpm_stepper")
+        dimensions.require(self.registry, "steppers", "mpm_stepper", get("mpm_stepper"),
+                           stepper_cls, self.dim)
         if get("mpm_twophase") == "up":
             if get("mpm_stepper") != "implicit":
                 raise UserError(f"option -mpm_twophase: value 'up' is not allowed with "

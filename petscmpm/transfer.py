@@ -29,7 +29,10 @@ AFFINE_NONE, AFFINE_GIVEN, AFFINE_APIC, AFFINE_APIC_GRADIENT = 0, 1, 2, 3
 def det(F, dim):
     if dim == 1:
         return F[0]
-    return F[0] * F[3] - F[1] * F[2]
+    if dim == 2:
+        return F[0] * F[3] - F[1] * F[2]
+    return (F[0] * (F[4] * F[8] - F[5] * F[7]) - F[1] * (F[3] * F[8] - F[5] * F[6])
+            + F[2] * (F[3] * F[7] - F[4] * F[6]))
 
 
 @nb.njit(cache=True, inline="always")
@@ -47,11 +50,18 @@ def node_offset(idx, x, lo, h, gstart, gsize, dim, r):
     """r = x_i - x_p for local node index ``idx``."""
     if dim == 1:
         r[0] = lo[0] + h * (idx + gstart[0]) - x[0]
-    else:
+    elif dim == 2:
         ix = idx % gsize[0]
         iy = idx // gsize[0]
         r[0] = lo[0] + h * (ix + gstart[0]) - x[0]
         r[1] = lo[1] + h * (iy + gstart[1]) - x[1]
+    else:
+        ix = idx % gsize[0]
+        iy = (idx // gsize[0]) % gsize[1]
+        iz = idx // (gsize[0] * gsize[1])
+        r[0] = lo[0] + h * (ix + gstart[0]) - x[0]
+        r[1] = lo[1] + h * (iy + gstart[1]) - x[1]
+        r[2] = lo[2] + h * (iz + gstart[2]) - x[2]
 
 
 @nb.njit(cache=True)
@@ -234,6 +244,21 @@ def apic_c(idx, w, B, x, lo, h, gstart, gsize, C):
                 D[a * dim + b] += w[k] * r[a] * r[b]
     if dim == 1:
         C[0] = B[0] / D[0]
+        return
+    if dim == 3:  # D^-1 by cofactors (D symmetric positive definite)
+        c00 = D[4] * D[8] - D[5] * D[7]
+        c01 = D[2] * D[7] - D[1] * D[8]
+        c02 = D[1] * D[5] - D[2] * D[4]
+        c11 = D[0] * D[8] - D[2] * D[6]
+        c12 = D[2] * D[3] - D[0] * D[5]
+        c22 = D[0] * D[4] - D[1] * D[3]
+        inv_det = 1.0 / (D[0] * c00 + D[1] * (D[5] * D[6] - D[3] * D[8])
+                         + D[2] * (D[3] * D[7] - D[4] * D[6]))
+        inv = (c00, c01, c02, c01, c11, c12, c02, c12, c22)
+        for a in range(3):
+            for b in range(3):
+                C[3 * a + b] = inv_det * (B[3 * a] * inv[b] + B[3 * a + 1] * inv[3 + b]
+                                          + B[3 * a + 2] * inv[6 + b])
         return
     det_d = D[0] * D[3] - D[1] * D[2]
     i00 = D[3] / det_d

@@ -75,12 +75,13 @@ def balanced(filled, P, ppc2):
     """The ranges petscmpm.balance cuts for this filled map (prefix sums of the particles
     per slab along each axis, the layout with the smallest largest rank): (m, n, rx, ry)
     as cell boundaries."""
-    from petscmpm.balance import layouts, split_slabs
+    from petscmpm.balance import split_slabs
+    from petscmpm.grid import factorizations
 
     N, M = filled.shape
     cols, rows = ppc2 * filled.sum(0), ppc2 * filled.sum(1)
     best = None
-    for m, n in layouts(P, 2):
+    for m, n in factorizations(P, 2):
         sx = split_slabs(cols, m, GHOST) if m > 1 else np.array([M + 1])
         sy = split_slabs(rows, n, GHOST) if n > 1 else np.array([N + 1])
         if sx is None or sy is None:

@@ -23,7 +23,15 @@ import os
 
 import numpy as np
 
-from petscmpm.io.xdmf import _item, _pad3, keep_steps_before, write_indexes, xdmf_array
+from petscmpm.io.xdmf import (
+    _item,
+    _pad3,
+    block_mesh,
+    grid_topology,
+    keep_steps_before,
+    write_indexes,
+    xdmf_array,
+)
 
 
 def piece_name(stem, rank):
@@ -46,22 +54,6 @@ def _grid_block(grid):
     end = np.minimum(np.array(grid.owned_end, dtype=np.int64) + 1,
                      np.array(grid.nnodes, dtype=np.int64))
     return start, end
-
-
-def _block_mesh(grid, start, end):
-    """Points and cells (quadrilaterals in 2D, vertices in 1D) of a block of nodes."""
-    if grid.dim == 1:
-        x = grid.lo[0] + grid.h * np.arange(start[0], end[0])
-        return _pad3(x[:, None]), np.arange(x.shape[0], dtype=np.int64)[:, None]
-    nx, ny = end[0] - start[0], end[1] - start[1]
-    ii, jj = np.meshgrid(np.arange(start[0], end[0]), np.arange(start[1], end[1]))
-    pts = np.zeros((nx * ny, 3))
-    pts[:, 0] = grid.lo[0] + grid.h * ii.reshape(-1)
-    pts[:, 1] = grid.lo[1] + grid.h * jj.reshape(-1)
-    i, j = np.meshgrid(np.arange(nx - 1), np.arange(ny - 1))
-    n0 = (i + j * nx).reshape(-1)
-    cells = np.stack([n0, n0 + 1, n0 + 1 + nx, n0 + nx], axis=1).astype(np.int64)
-    return pts, cells
 
 
 class PerRankWriter:
@@ -111,7 +103,7 @@ class PerRankWriter:
         rebalance (petscmpm.balance) moves the block; each grid output names its mesh."""
         import h5py
 
-        pts, cells = _block_mesh(self.sim.grid, self.start, self.end)
+        pts, cells = block_mesh(self.sim.grid, self.start, self.end)
         with h5py.File(self.h5name, "a") as f:
             names = [k for k in f if k == "grid_mesh" or k.startswith("grid_mesh_")]
             for k in names:
@@ -162,7 +154,7 @@ class PerRankWriter:
 
     # ------------------------------------------------------------ write
     def _grid_fields(self):
-        """Mass and velocity on this rank's block of nodes (y slowest, x fastest)."""
+        """Mass and velocity on this rank's block of nodes (x fastest)."""
         sim = self.sim
         g = sim.map_to_grid()  # owned nodes, the bodies' fields summed
         asm = sim.assembly
@@ -171,12 +163,9 @@ class PerRankWriter:
         la = sim.field_layout.node_sum(la)
         del g
         gs, gz = sim.grid.ghost_start, sim.grid.ghost_size
-        if sim.dim == 1:
-            block = la[self.start[0] - gs[0]:self.end[0] - gs[0]]
-        else:
-            cube = la.reshape(gz[1], gz[0], -1)
-            block = cube[self.start[1] - gs[1]:self.end[1] - gs[1],
-                         self.start[0] - gs[0]:self.end[0] - gs[0]].reshape(-1, la.shape[1])
+        cube = la.reshape(*[int(v) for v in gz[::-1]], -1)  # slowest direction first
+        block = cube[tuple(slice(self.start[d] - gs[d], self.end[d] - gs[d])
+                           for d in reversed(range(sim.dim)))].reshape(-1, la.shape[1])
         m = block[:, 0].copy()
         with np.errstate(invalid="ignore", divide="ignore"):
             vel = np.where(m[:, None] > 0, block[:, 1:1 + sim.dim] / m[:, None], 0.0)
@@ -237,13 +226,7 @@ class PerRankWriter:
                         f'</Topology><Geometry GeometryType="XYZ">'
                         f'{_item(f"{pre}/points", f"{n} 3")}</Geometry>{"".join(attrs)}'
                         "</Grid>")
-                if dim == 2:
-                    topo = (f'<Topology TopologyType="Quadrilateral" NumberOfElements="{nc}">'
-                            f'{_item(f"{h5}:/{mesh}/cells", f"{nc} 4", "Int")}</Topology>')
-                else:
-                    topo = (f'<Topology TopologyType="Polyvertex" NumberOfElements="{nn}" '
-                            f'NodesPerElement="1">'
-                            f'{_item(f"{h5}:/{mesh}/cells", f"{nn} 1", "Int")}</Topology>')
+                topo = grid_topology(dim, f"{h5}:/{mesh}/cells", nn, nc)
                 geo = (f'<Geometry GeometryType="XYZ">'
                        f'{_item(f"{h5}:/{mesh}/points", f"{nn} 3")}</Geometry>')
                 blocks.append(

@@ -11,7 +11,8 @@ connectivity, one DataItem per attribute):
     STEM.xdmf       particles: Polyvertex with connectivity, attributes id (integer),
                     position (the moving points again as per-step point data: meshio takes
                     the mesh from the first step only) and the fields asked for
-    STEM_grid.xdmf  grid nodes: Quadrilateral cells in 2D, Polyvertex in 1D; mass, velocity
+    STEM_grid.xdmf  grid nodes: Hexahedron cells in 3D, Quadrilateral in 2D, Polyvertex in
+                    1D; mass, velocity
 """
 
 from __future__ import annotations
@@ -47,21 +48,38 @@ def xdmf_array(a, dim):
     return a
 
 
-def _grid_mesh(grid):
-    """Node coordinates (natural order, x fastest) and cells of the grid: quadrilaterals
-    counter-clockwise in 2D, one vertex per node in 1D."""
-    nn = grid.nnodes
-    if grid.dim == 1:
-        x = grid.lo[0] + grid.h * np.arange(nn[0])
-        return _pad3(x[:, None]), np.arange(nn[0], dtype=np.int64)[:, None]
-    ii, jj = np.meshgrid(np.arange(nn[0]), np.arange(nn[1]))
-    pts = np.zeros((nn[0] * nn[1], 3))
-    pts[:, 0] = grid.lo[0] + grid.h * ii.reshape(-1)
-    pts[:, 1] = grid.lo[1] + grid.h * jj.reshape(-1)
-    i, j = np.meshgrid(np.arange(nn[0] - 1), np.arange(nn[1] - 1))
-    n0 = (i + j * nn[0]).reshape(-1)
-    cells = np.stack([n0, n0 + 1, n0 + 1 + nn[0], n0 + nn[0]], axis=1).astype(np.int64)
-    return pts, cells
+def block_mesh(grid, start, end):
+    """Points (x fastest) and cells of the block of grid nodes [start, end) per direction:
+    one vertex per node in 1D, quadrilaterals counter-clockwise in 2D, hexahedra in 3D
+    (VTK/XDMF order: the lower face counter-clockwise, then the upper one)."""
+    dim = grid.dim
+    start, end = np.asarray(start, dtype=np.int64), np.asarray(end, dtype=np.int64)
+    n = end - start
+    axes = [grid.lo[d] + grid.h * np.arange(start[d], end[d]) for d in range(dim)]
+    mesh = np.meshgrid(*axes[::-1], indexing="ij")[::-1]
+    pts = np.zeros((int(np.prod(n)), 3))
+    for d in range(dim):
+        pts[:, d] = mesh[d].reshape(-1)
+    if dim == 1:
+        return pts, np.arange(n[0], dtype=np.int64)[:, None]
+    stride = np.cumprod([1, *n[:-1]])
+    cell_axes = [np.arange(k - 1) for k in n]
+    low = sum(np.meshgrid(*cell_axes[::-1], indexing="ij")[::-1][d] * stride[d]
+              for d in range(dim)).reshape(-1)
+    sx, sy = stride[0], stride[1]
+    quad = [0, sx, sx + sy, sy]  # counter-clockwise in the x-y plane
+    corners = quad if dim == 2 else quad + [c + stride[2] for c in quad]
+    return pts, (low[:, None] + np.asarray(corners)[None, :]).astype(np.int64)
+
+
+def grid_topology(dim, path, nn, nc):
+    """The XDMF Topology of a grid block written by ``block_mesh`` (nn nodes, nc cells)."""
+    if dim == 1:
+        return (f'<Topology TopologyType="Polyvertex" NumberOfElements="{nn}" '
+                f'NodesPerElement="1">{_item(path, f"{nn} 1", "Int")}</Topology>')
+    kind, corners = ("Quadrilateral", 4) if dim == 2 else ("Hexahedron", 8)
+    return (f'<Topology TopologyType="{kind}" NumberOfElements="{nc}">'
+            f'{_item(path, f"{nc} {corners}", "Int")}</Topology>')
 
 
 def keep_steps_before(h5name, step):
@@ -196,7 +214,7 @@ class OutputWriter:
                 gg["mass"] = grid[0]
                 gg["velocity"] = _pad3(grid[1])
                 if "grid_mesh" not in f:
-                    pts, cells = _grid_mesh(sim.grid)
+                    pts, cells = block_mesh(sim.grid, np.zeros(sim.dim), sim.grid.nnodes)
                     gm = f.create_group("grid_mesh")
                     gm["points"], gm["cells"] = pts, cells
             self.steps.append((step, time, parts["x"].shape[0]))
@@ -217,14 +235,8 @@ class OutputWriter:
         dim = sim.dim
         pgrids, ggrids = [], []
         nn = int(np.prod(sim.grid.nnodes))
-        if dim == 2:
-            nc = int(np.prod(np.asarray(sim.grid.nnodes) - 1))
-            gtopo = (f'<Topology TopologyType="Quadrilateral" NumberOfElements="{nc}">'
-                     f'{_item(f"{h5}:/grid_mesh/cells", f"{nc} 4", "Int")}</Topology>')
-        else:
-            gtopo = (f'<Topology TopologyType="Polyvertex" NumberOfElements="{nn}" '
-                     f'NodesPerElement="1">{_item(f"{h5}:/grid_mesh/cells", f"{nn} 1", "Int")}'
-                     "</Topology>")
+        nc = int(np.prod(np.asarray(sim.grid.nnodes) - 1))
+        gtopo = grid_topology(dim, f"{h5}:/grid_mesh/cells", nn, nc)
         ggeom = f'<Geometry GeometryType="XYZ">{_item(f"{h5}:/grid_mesh/points", f"{nn} 3")}' \
             "</Geometry>"
         for step, time, n in self.steps:

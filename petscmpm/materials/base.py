@@ -31,6 +31,8 @@ ELASTIC_OPTIONS = (
 class ElasticBase:
     """Isotropic elasticity parameters; plane strain in 2D, uniaxial strain in 1D."""
 
+    dims = (1, 2, 3)  # the -mpm_dim values the model supports (a subclass may narrow it)
+
     name = ""
     # gradient-like state the null-space filter projects (petscmpm/nullspace.py)
     filtered_state = ("F",)
@@ -66,7 +68,8 @@ class ElasticBase:
         step on the current density: max_p det F_p (a model with an opened tension gap
         counts less, ``dilation_model``)."""
         with particles.access("F") as F:
-            J = F[:, 0] if F.shape[1] == 1 else F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2]
+            J = F[:, 0] if F.shape[1] == 1 else F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2] \
+                if F.shape[1] == 4 else np.linalg.det(F.reshape(-1, 3, 3))
             return max(1.0, float(J.max(initial=1.0)))
 
     def wave_speed(self) -> float:

@@ -1,6 +1,6 @@
 """Small-strain linear elasticity in rate form.
 
-eps += dt sym(L),  sigma = sigma_0 + lambda tr(eps) I + 2 mu eps  (plane strain in 2D),
+eps += dt sym(L),  sigma = sigma_0 + lambda tr(eps) I + 2 mu eps  (plane strain in 2D, 3D in 3D),
 with the initial stress sigma_0 of a prestressed scene (zero otherwise).
 """
 
@@ -24,8 +24,8 @@ def _update(L, dt, lame, F, eps, stress0, stress, ezz, szz):
     eps_tt += dt L[:, 4] and tr(eps) including it; plane: (0, 1) arrays."""
     # a kernel per dimension, the dimension a compile-time constant: numba unrolls the
     # component loops (2x faster than with dim a run-time value); only one is compiled
-    (_update_1d if eps.shape[1] == 1 else _update_2d)(L, dt, lame, F, eps, stress0, stress,
-                                                      ezz, szz)
+    {1: _update_1d, 4: _update_2d, 9: _update_3d}[eps.shape[1]](L, dt, lame, F, eps, stress0,
+                                                                stress, ezz, szz)
 
 
 @nb.njit(cache=True)
@@ -36,6 +36,11 @@ def _update_1d(L, dt, lame, F, eps, stress0, stress, ezz, szz):
 @nb.njit(cache=True)
 def _update_2d(L, dt, lame, F, eps, stress0, stress, ezz, szz):
     _update_dim(2, L, dt, lame, F, eps, stress0, stress, ezz, szz)
+
+
+@nb.njit(cache=True)
+def _update_3d(L, dt, lame, F, eps, stress0, stress, ezz, szz):
+    _update_dim(3, L, dt, lame, F, eps, stress0, stress, ezz, szz)
 
 
 @nb.njit(inline="always")

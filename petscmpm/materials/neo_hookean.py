@@ -1,8 +1,8 @@
 """Compressible neo-Hookean solid (seed eq. 145-146).
 
 P = mu (F - F^-T) + lambda ln J F^-T,   sigma = P F^T / J = [mu (B - I) + lambda ln J I] / J,
-W = mu/2 (tr C - d - 2 ln J) + lambda/2 (ln J)^2, with F_33 = 1 (plane strain) and
-F_22 = F_33 = 1 in 1D (uniaxial strain).  A prestressed scene adds its initial stress
+W = mu/2 (tr C - d - 2 ln J) + lambda/2 (ln J)^2, in 3D, with F_33 = 1 in 2D (plane
+strain) and F_22 = F_33 = 1 in 1D (uniaxial strain).  A prestressed scene adds its initial stress
 sigma_0 to sigma (an additive prestress; the implicit tangent leaves out its geometric part).
 """
 
@@ -17,11 +17,19 @@ from petscmpm.materials.base import ElasticBase, row
 from petscmpm.transfer import update_deformation_gradient
 
 
+@nb.njit(cache=True, inline="always")
+def det3(F, p):
+    """det F of particle p's 3 x 3 deformation gradient (row-major)."""
+    return (F[p, 0] * (F[p, 4] * F[p, 8] - F[p, 5] * F[p, 7])
+            - F[p, 1] * (F[p, 3] * F[p, 8] - F[p, 5] * F[p, 6])
+            + F[p, 2] * (F[p, 3] * F[p, 7] - F[p, 4] * F[p, 6]))
+
+
 @nb.njit(cache=True)
 def _stress(F, lame, stress0, stress):
     """Cauchy stress from F; ``lame`` rows [lambda, mu], ``stress0`` (n, dd) or empty."""
     n, dd = F.shape
-    dim = 1 if dd == 1 else 2
+    dim = 1 if dd == 1 else 2 if dd == 4 else 3
     pre = stress0.shape[0] == n and n > 0
     for p in range(n):
         q = row(lame, p)
@@ -29,6 +37,18 @@ def _stress(F, lame, stress0, stress):
         if dim == 1:
             J = F[p, 0]
             stress[p, 0] = (mu * (J * J - 1.0) + lam * math.log(J)) / J
+        elif dim == 3:
+            J = det3(F, p)
+            lnJ = math.log(J)
+            for a in range(3):  # B = F F^T
+                for b in range(a, 3):
+                    bab = F[p, 3 * a] * F[p, 3 * b] + F[p, 3 * a + 1] * F[p, 3 * b + 1] \
+                        + F[p, 3 * a + 2] * F[p, 3 * b + 2]
+                    s = mu * bab / J
+                    if a == b:
+                        s += (lam * lnJ - mu) / J
+                    stress[p, 3 * a + b] = s
+                    stress[p, 3 * b + a] = s
         else:
             f0, f1, f2, f3 = F[p, 0], F[p, 1], F[p, 2], F[p, 3]
             J = f0 * f3 - f1 * f2
@@ -48,7 +68,7 @@ def _stress(F, lame, stress0, stress):
 @nb.njit(cache=True)
 def _energy(vol0, F, lame):
     n, dd = F.shape
-    dim = 1 if dd == 1 else 2
+    dim = 1 if dd == 1 else 2 if dd == 4 else 3
     e = 0.0
     for p in range(n):
         q = row(lame, p)
@@ -56,7 +76,8 @@ def _energy(vol0, F, lame):
         trc = 0.0
         for a in range(dd):
             trc += F[p, a] * F[p, a]
-        J = F[p, 0] if dim == 1 else F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2]
+        J = F[p, 0] if dim == 1 else F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2] if dim == 2 \
+            else det3(F, p)
         lnJ = math.log(J)
         e += vol0[p, 0] * (0.5 * mu * (trc - dim - 2.0 * lnJ) + 0.5 * lam * lnJ * lnJ)
     return e

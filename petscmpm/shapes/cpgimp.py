@@ -89,6 +89,7 @@ def evaluate_cpgimp(x, lo, h, ncell, gstart, gsize, param, idx, w, gw):
 
 class CPGIMPShape(TensorShape):
     name = "cpgimp"
+    dims = (1, 2)  # the stretch of the particle domain from F is plane (petscmpm.dimensions)
     npd = 4
     stencil_width = 3
     evaluator = staticmethod(evaluate_cpgimp)

@@ -71,7 +71,7 @@ def tensor_evaluate(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, idx, 
                     idx[p, a] = 0
                     w[p, a] = 0.0
                     gw[p, a, 0] = 0.0
-        else:
+        elif dim == 2:
             k = 0
             for b in range(npd):
                 j = base[1] + b
@@ -88,12 +88,36 @@ def tensor_evaluate(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, idx, 
                         gw[p, k, 0] = 0.0
                         gw[p, k, 1] = 0.0
                     k += 1
+        else:
+            k = 0
+            for c in range(npd):
+                m = base[2] + c
+                for b in range(npd):
+                    j = base[1] + b
+                    wyz = wk[1, b] * wk[2, c]
+                    for a in range(npd):
+                        i = base[0] + a
+                        if 0 <= i <= ncell[0] and 0 <= j <= ncell[1] and 0 <= m <= ncell[2]:
+                            idx[p, k] = (i - gstart[0]) + gsize[0] * (
+                                (j - gstart[1]) + (m - gstart[2]) * gsize[1])
+                            w[p, k] = wk[0, a] * wyz
+                            gw[p, k, 0] = dwk[0, a] * wyz * inv_h
+                            gw[p, k, 1] = wk[0, a] * dwk[1, b] * wk[2, c] * inv_h
+                            gw[p, k, 2] = wk[0, a] * wk[1, b] * dwk[2, c] * inv_h
+                        else:
+                            idx[p, k] = 0
+                            w[p, k] = 0.0
+                            gw[p, k, 0] = 0.0
+                            gw[p, k, 1] = 0.0
+                            gw[p, k, 2] = 0.0
+                        k += 1
 
 
 class TensorShape:
     """Base of shapes built on :func:`tensor_evaluate`; subclasses set the kernel and sizes."""
 
     name = ""
+    dims = (1, 2, 3)    # -mpm_dim values (petscmpm.dimensions)
     npd = 2             # nodes per direction touched by one particle
     stencil_width = 1   # ghost layers needed by the support
     evaluator = None

@@ -274,6 +274,7 @@ class ExplicitStepper:
     """Symplectic-Euler explicit MPM with a choice of order and velocity update."""
 
     name = "explicit"
+    dims = (1, 2, 3)  # -mpm_dim values (petscmpm.dimensions)
     uses_solver = False
     genalpha = False
     couplings = True  # applies sim.couplings (walls, rigid bodies) after the grid update
