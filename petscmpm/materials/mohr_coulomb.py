@@ -358,7 +358,7 @@ class MohrCoulomb(PlanePlastic):
         super().__init__(reader, dim, given)
         if dim != 2:
             raise UserError("option -mpm_material: value 'mohr_coulomb' is not allowed with "
-                            "-mpm_dim 1; the Mohr-Coulomb model is plane strain (2D)")
+                            f"-mpm_dim {dim}; the Mohr-Coulomb model is plane strain (2D)")
         reader.declare(*OPTIONS)
         self.c = reader.get("mpm_mc_c")
         self.phi = reader.get("mpm_mc_phi")

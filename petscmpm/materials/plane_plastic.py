@@ -39,7 +39,7 @@ class PlanePlastic(ElasticBase):
     """Base of the plane-strain plastic models; subclasses set ``params_field`` (the name
     of their per-particle parameter rows), ``_row()`` and ``trial_kernel``."""
 
-    dims = (1, 2)  # plane-strain returns (petscmpm.dimensions)
+    dims = (2,)  # plane-strain returns (petscmpm.dimensions)
 
     filtered_state = ("F",)
     small_strain = True  # the implicit internal force uses sigma itself (no P_Delta)

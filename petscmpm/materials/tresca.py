@@ -272,7 +272,7 @@ class Tresca(PlanePlastic):
         super().__init__(reader, dim, given)
         if dim != 2:
             raise UserError("option -mpm_material: value 'tresca' is not allowed with "
-                            "-mpm_dim 1; the Tresca model is plane strain (2D)")
+                            f"-mpm_dim {dim}; the Tresca model is plane strain (2D)")
         reader.declare(*OPTIONS)
         self._get = get = reader.get  # a profile may need an option read lazily here
         self.water_content = get("mpm_tresca_water_content")
