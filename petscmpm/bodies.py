@@ -283,8 +283,9 @@ def seed(sim, bodies):
                                  for p, b in zip(pieces, bodies, strict=True)])
     parts.fill(X, vol, mass, ids, body)
     parts.group_by_body(len(bodies))
-    # initial domain half vectors: (h/k)/2 on the lattice, the square of equal area else
-    half = 0.5 * np.sqrt(vol) if dim == 2 else 0.5 * vol
+    # initial domain half vectors: (h/k)/2 on the lattice, the square (cube) of equal area
+    # (volume) else
+    half = 0.5 * (np.sqrt(vol) if dim == 2 else np.cbrt(vol) if dim == 3 else vol)
     return half[:, None, None] * np.eye(dim)[None]
 
 

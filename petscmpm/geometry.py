@@ -1,9 +1,13 @@
-"""Regions of the plane (or the line) given as text: bodies, excavations, boundary regions.
+"""Regions of space, the plane or the line given as text: bodies, excavations, boundary
+regions.
 
     box:x0,x1                    (1D)     box:x0,y0,x1,y1      (2D, x0 < x1, y0 < y1)
+    box:x0,y0,z0,x1,y1,z1        (3D)
     polygon:x1,y1,x2,y2,...      closed, simple (no self-intersection), at least 3 vertices
     disk:cx,cy,r                 annulus:cx,cy,r0,r1
     mesh:FILE                    the 2D cells (triangles, quads) of any file meshio reads
+    cylinder:cx,cy,z0,z1,r       (3D) the upright cylinder of radius r about (cx, cy)
+    sphere:cx,cy,cz,r            (3D)
 
 Every region answers ``contains(X)`` for an (n, dim) array with a boolean per point.  The
 boundary belongs to the region (a lattice point on an edge is inside), decided with a
@@ -21,7 +25,8 @@ import numpy as np
 
 from petscmpm.errors import UserError
 
-KINDS = ("box", "polygon", "disk", "annulus", "mesh")
+KINDS = ("box", "polygon", "disk", "annulus", "mesh", "cylinder", "sphere")
+KINDS_3D = ("box", "cylinder", "sphere")
 REL_TOL = 1e-12  # boundary tolerance relative to the region's diameter (see module doc)
 
 
@@ -44,6 +49,11 @@ def parse(spec, dim, option, base_dir=""):
     kind, sep, rest = str(spec).partition(":")
     if not sep or kind not in KINDS:
         raise _bad(option, spec, "give KIND:VALUES with KIND one of " + "|".join(KINDS))
+    if dim == 3 and kind not in KINDS_3D:
+        raise _bad(option, spec, f"a {kind} is plane: 3D regions are "
+                   + "|".join(KINDS_3D))
+    if kind in ("cylinder", "sphere") and dim != 3:
+        raise _bad(option, spec, f"a {kind} needs -mpm_dim 3")
     if kind == "mesh":
         if dim != 2:
             raise _bad(option, spec, "a mesh region needs -mpm_dim 2")
@@ -53,11 +63,20 @@ def parse(spec, dim, option, base_dir=""):
     if kind == "box":
         if v.size != 2 * dim:
             raise _bad(option, spec, f"a box in {dim}D has {2 * dim} numbers: "
-                       + ("x0,x1" if dim == 1 else "x0,y0,x1,y1"))
+                       + ("x0,x1", "x0,y0,x1,y1", "x0,y0,z0,x1,y1,z1")[dim - 1])
         lo, hi = v[:dim], v[dim:]
         if np.any(hi <= lo):
-            raise _bad(option, spec, "a box needs x0 < x1" + ("" if dim == 1 else " and y0 < y1"))
+            raise _bad(option, spec, "a box needs x0 < x1"
+                       + ("", " and y0 < y1", ", y0 < y1 and z0 < z1")[dim - 1])
         return Box(lo, hi)
+    if kind == "cylinder":
+        if v.size != 5 or v[4] <= 0 or v[3] <= v[2]:
+            raise _bad(option, spec, "a cylinder is cx,cy,z0,z1,r with z0 < z1 and r > 0")
+        return Cylinder(v[:2], v[2], v[3], v[4])
+    if kind == "sphere":
+        if v.size != 4 or v[3] <= 0:
+            raise _bad(option, spec, "a sphere is cx,cy,cz,r with r > 0")
+        return Sphere(v[:3], v[3])
     if dim != 2:
         raise _bad(option, spec, f"a {kind} needs -mpm_dim 2 (1D regions are boxes)")
     if kind == "disk":
@@ -126,6 +145,47 @@ class Annulus(Region):
         if self.r0 == 0:
             return f"disk:{self.c[0]:g},{self.c[1]:g},{self.r1:g}"
         return f"annulus:{self.c[0]:g},{self.c[1]:g},{self.r0:g},{self.r1:g}"
+
+
+class Cylinder(Region):
+    """|(x, y) - c| <= r and z0 <= z <= z1: an upright circular cylinder (3D)."""
+
+    def __init__(self, centre, z0, z1, r):
+        self.c, self.z0, self.z1, self.r = np.asarray(centre, float), float(z0), float(z1), \
+            float(r)
+        self.lo = np.array([self.c[0] - r, self.c[1] - r, z0])
+        self.hi = np.array([self.c[0] + r, self.c[1] + r, z1])
+
+    def contains(self, X):
+        X = np.asarray(X, float)
+        t = self.tol
+        r = np.hypot(X[:, 0] - self.c[0], X[:, 1] - self.c[1])
+        return (r <= self.r + t) & (X[:, 2] >= self.z0 - t) & (X[:, 2] <= self.z1 + t)
+
+    def area(self):  # the volume (the region's measure)
+        return math.pi * self.r**2 * (self.z1 - self.z0)
+
+    def describe(self):
+        return (f"cylinder:{self.c[0]:g},{self.c[1]:g},{self.z0:g},{self.z1:g},"
+                f"{self.r:g}")
+
+
+class Sphere(Region):
+    """|x - c| <= r (3D)."""
+
+    def __init__(self, centre, r):
+        self.c, self.r = np.asarray(centre, float), float(r)
+        self.lo, self.hi = self.c - r, self.c + r
+
+    def contains(self, X):
+        d = np.asarray(X, float) - self.c
+        return np.sqrt(np.einsum("pd,pd->p", d, d)) <= self.r + self.tol
+
+    def area(self):  # the volume (the region's measure)
+        return 4.0 / 3.0 * math.pi * self.r**3
+
+    def describe(self):
+        return f"sphere:{self.c[0]:g},{self.c[1]:g},{self.c[2]:g},{self.r:g}"
 
 
 class Polygon(Region):

@@ -31,6 +31,8 @@ from petscmpm.options import Option
 
 NAME_RE = re.compile(r"scene_bc_([a-z][a-z0-9]*)_(region|kind|moving)$")
 KINDS = ("fixed", "fix_x", "fix_y", "velocity:vx,vy", "velocity_x:vx", "velocity_y:vy")
+KINDS_3D = ("fixed", "fix_x", "fix_y", "fix_z", "velocity:vx,vy,vz", "velocity_x:vx",
+            "velocity_y:vy", "velocity_z:vz")
 
 
 class RegionBC:
@@ -92,8 +94,8 @@ def read_region_bcs(reader, dim):
 def _parse_kind(kind, dim, option):
     if kind == "fixed":
         return tuple(range(dim)), (0.0,) * dim
-    if kind in ("fix_x", "fix_y") and "xy".index(kind[-1]) < dim:
-        return ("xy".index(kind[-1]),), (0.0,)
+    if kind in ("fix_x", "fix_y", "fix_z") and "xyz".index(kind[-1]) < dim:
+        return ("xyz".index(kind[-1]),), (0.0,)
     if kind.startswith("velocity:"):
         try:
             v = tuple(float(s) for s in kind[9:].split(","))
@@ -101,7 +103,7 @@ def _parse_kind(kind, dim, option):
             v = ()
         if len(v) == dim and all(np.isfinite(v)):
             return tuple(range(dim)), v
-    for c, pre in enumerate(("velocity_x:", "velocity_y:")[:dim]):  # one component (smooth)
+    for c, pre in enumerate(("velocity_x:", "velocity_y:", "velocity_z:")[:dim]):  # smooth
         if kind.startswith(pre):
             try:
                 v = float(kind[len(pre):])
@@ -109,8 +111,8 @@ def _parse_kind(kind, dim, option):
                 break
             if np.isfinite(v):
                 return (c,), (v,)
-    allowed = "|".join(KINDS if dim == 2 else ("fixed", "fix_x", "velocity:vx",
-                                                 "velocity_x:vx"))
+    allowed = "|".join(KINDS if dim == 2 else KINDS_3D if dim == 3 else
+                       ("fixed", "fix_x", "velocity:vx", "velocity_x:vx"))
     raise UserError(f"option -{option}: value {kind!r} is not allowed; allowed: {allowed}")
 
 

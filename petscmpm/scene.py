@@ -1,6 +1,6 @@
 """The generic case ``-mpm_case scene``: bodies, materials and loads described by options.
 
-    -scene_domain x0,y0,x1,y1            the grid box (x0,x1 in 1D)
+    -scene_domain x0,y0,x1,y1            the grid box (x0,x1 in 1D, x0,y0,z0,x1,y1,z1 in 3D)
     -scene_bodies soil,footing           bodies in order; a later one overwrites an earlier
     -body_soil_geometry polygon:...      where they overlap, unless it is an overlay
     -body_soil_material tresca           and its parameters: -body_soil_E, -body_soil_tresca_su
@@ -25,7 +25,8 @@ from petscmpm.options import Option
 from petscmpm.particles import INT, REAL
 
 OPTIONS = (
-    Option("scene_domain", "reals", (), "scene: grid box x0,x1 (1D) or x0,y0,x1,y1 (2D) [m]"),
+    Option("scene_domain", "reals", (), "scene: grid box x0,x1 (1D), x0,y0,x1,y1 (2D) or "
+           "x0,y0,z0,x1,y1,z1 (3D) [m]"),
     Option("scene_bodies", "string", "", "scene: comma-separated body names in order "
            "(names [a-z][a-z0-9]*); body NAME's options are -body_NAME_*"),
     Option("scene_initial_stress", "choice", "none", "scene: initial stress; k0 gives "
@@ -47,7 +48,7 @@ class Scene(Case):
     name = "scene"
     prefix = "scene_"
     shape_options = ("scene_domain",)  # set the domain/region
-    dims = (1, 2)
+    dims = (1, 2, 3)
 
     def __init__(self, reader, dim):
         super().__init__(reader, dim)
@@ -57,7 +58,7 @@ class Scene(Case):
         if len(dom) != 2 * dim:
             raise UserError(f"option -scene_domain: value {','.join(f'{v:g}' for v in dom)!r} "
                             f"is not allowed; give {2 * dim} numbers "
-                            + ("x0,x1" if dim == 1 else "x0,y0,x1,y1")
+                            + ("x0,x1", "x0,y0,x1,y1", "x0,y0,z0,x1,y1,z1")[dim - 1]
                             + ("" if dom else " (the option is required with -mpm_case scene)"))
         self.lo, self.hi = np.array(dom[:dim]), np.array(dom[dim:])
         if np.any(self.hi <= self.lo):

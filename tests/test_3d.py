@@ -140,3 +140,79 @@ def test_3d_refuses_what_it_does_not_support_in_one_line(extra, expect):
     assert all_true(rc == 1 and len(lines) == 1 and expect in lines[0]), (rc, out, err)
 
 
+
+
+def _column_2d_and_slab(shape):
+    """The laterally confined column of options/scene_column.opts, explicit and linear
+    elastic (nu = 0.3) for 0.2 s under sudden gravity, in 2D and as a 3D slab one cell
+    thick with rollers on its z faces."""
+    o2 = read_opts_file("scene_column.opts")
+    for k in ("mpm_implicit_mode", "mpm_load_steps", "snes_rtol", "snes_atol", "ksp_type",
+              "pc_type"):
+        o2.pop(k)
+    o2.update({"mpm_stepper": "explicit", "mpm_final_time": 0.2, "mpm_shape": shape,
+               "body_soil_material": "linear_elastic"})
+    o3 = {**o2, "mpm_dim": 3, "scene_domain": "0,0,0,0.125,1,0.0625",
+          "body_soil_geometry": "box:0,0,0,0.125,1,0.0625", "mpm_gravity": "0,-10,0",
+          "mpm_bc_zmin": "roller", "mpm_bc_zmax": "roller"}
+    return o2, o3
+
+
+@pytest.mark.parametrize("shape", ["ugimp", "bspline2"])
+def test_a_2d_scene_run_as_a_3d_slab_with_rollers_gives_the_2d_answer(shape):
+    # Claim (issue 21): a 2D scene run as a 3D slab one cell thick with rollers on the z
+    # faces gives the 2D (plane-strain) answer: both node layers carry the same in-plane
+    # velocity (the ppc particle layers are symmetric in z), so dv/dz = 0, v_z = 0 and every
+    # 3D particle moves as its 2D twin.  Tolerance 1e-12 relative: round-off only (the
+    # symmetric sums in another order; measured 2e-15 on 1 and 2 ranks).
+    o2, o3 = _column_2d_and_slab(shape)
+    s2, s3 = run_case(o2), run_case(o3)
+    f2, f3 = s2.gather_fields(["x", "v", "stress"]), s3.gather_fields(["x", "v", "stress"])
+    ok, worst = True, 0.0
+    if COMM.rank == 0:
+        k, nc = s3.ppc, s2.grid.ncells
+        id3 = f3["id"][:, 0]
+        cell, sub = id3 // k**3, id3 % k**3  # 3D lattice ids -> their 2D twins' ids
+        twin = ((cell % nc[0]) + ((cell // nc[0]) % nc[1]) * nc[0]) * k**2 + sub % k \
+            + ((sub // k) % k) * k
+        row = np.searchsorted(f2["id"][:, 0], twin)
+        ok = s2.step_count == s3.step_count and np.array_equal(f2["id"][row, 0], twin)
+        for name, cols in (("x", [0, 1]), ("v", [0, 1]), ("stress", [0, 1, 3, 4])):
+            scale = np.abs(f2[name]).max()
+            worst = max(worst, np.abs(f3[name][:, cols] - f2[name][row]).max() / scale)
+        worst = max(worst, np.abs(f3["v"][:, 2]).max() / np.abs(f2["v"]).max())
+    worst = COMM.bcast(worst)
+    PETSc.Sys.Print(f"\nslab {shape}: max relative difference to 2D {worst:.2e}")
+    assert all_true(ok and worst <= 1e-12), worst
+
+
+def test_3d_scene_seeds_spheres_and_cylinders_and_installs_the_k0_stress():
+    # Claims: (1) the 3D regions seed their lattice points: the particle volume of a sphere
+    # (r = 4 h) and an upright cylinder (r = 2 h) is within the lattice's discretization
+    # error of the exact volume (measured +1.5 % and +3.5 % at ppc 2; bound 5 %);
+    # (2) the K0 stress of a 3D layer is the overburden sigma_zz = -rho g (H - z) and
+    # sigma_xx = sigma_yy = K0 sigma_zz, exact on the lattice (round-off, 1e-12), in the
+    # columns the bodies above do not load; on 2 ranks (z split: the upper rank holds none
+    # of the layer and adds the weight of its columns).
+    o = {"mpm_case": "scene", "mpm_dim": 3, "scene_domain": "0,0,0,0.5,0.25,1",
+         "scene_bodies": "soil,ball,post", "body_soil_geometry": "box:0,0,0,0.5,0.25,0.5",
+         "body_soil_material": "linear_elastic", "body_soil_nu": 0.25,
+         "body_soil_density": 2000, "body_soil_k0": 0.5,
+         "body_ball_geometry": "sphere:0.25,0.125,0.7,0.1", "body_ball_material": "neo_hookean",
+         "body_post_geometry": "cylinder:0.1,0.1,0.5,0.9,0.05",
+         "body_post_material": "neo_hookean", "scene_initial_stress": "k0",
+         "mpm_gravity": "0,0,-10", "mpm_h": 0.025, "mpm_ppc": 2, "mpm_shape": "bspline2",
+         "mpm_stepper": "explicit", "mpm_bc_zmin": "fixed"}
+    sim = make_sim(o)
+    with sim.particles.access("x", "stress", "vol0", "body") as (x, s, v, b):
+        free = (np.hypot(x[:, 0] - 0.25, x[:, 1] - 0.125) > 0.1125) \
+            & (np.hypot(x[:, 0] - 0.1, x[:, 1] - 0.1) > 0.0625)
+        soil = (b[:, 0] == 0) & free
+        zz = np.abs(s[soil, 8] + 2000 * 10 * (0.5 - x[soil, 2])).max(initial=0.0) / 1e4
+        k0 = np.abs(s[soil][:, [0, 4]] - 0.5 * s[soil, 8][:, None]).max(initial=0.0) / 1e4
+        vols = COMM.allreduce(np.array([v[b[:, 0] == 1, 0].sum(), v[b[:, 0] == 2, 0].sum(),
+                                        float(soil.sum())]))
+    rel = vols[:2] / np.array([4 / 3 * np.pi * 0.1**3, np.pi * 0.05**2 * 0.4]) - 1.0
+    worst = COMM.allreduce(max(zz, k0), op=MAX)
+    PETSc.Sys.Print(f"\nsphere/cylinder volume errors {rel}, K0 stress error {worst:.1e}")
+    assert all_true(np.all(np.abs(rel) < 0.05) and worst <= 1e-12 and vols[2] > 0)
