@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from petscmpm.case import Case
+from petscmpm.grid import FACES
 from petscmpm.options import Option
 
 OPTIONS = (Option("block_velocity", "real", 0.1, "velocity amplitude V [m/s]", minimum=0.0),)
@@ -18,7 +19,7 @@ OPTIONS = (Option("block_velocity", "real", 0.1, "velocity amplitude V [m/s]", m
 class ElasticBlock(Case):
     name = "elastic_block"
     prefix = "block_"
-    dims = (1, 2)
+    dims = (1, 2, 3)
     default_material = "linear_elastic"
 
     def __init__(self, reader, dim):
@@ -27,7 +28,7 @@ class ElasticBlock(Case):
         self.V = reader.get("block_velocity")
 
     def boundary_conditions(self):
-        return {f: "roller" for f in ("xmin", "xmax", "ymin", "ymax")[: 2 * self.dim]}
+        return {f: "roller" for f in FACES[: 2 * self.dim]}
 
     def initialize(self, sim):
         with sim.particles.access("x", "v") as (x, v):

@@ -5,7 +5,8 @@
     python -m petscmpm.bench --particles 1e6 --shapes cpdi1 --ranks 1,2 --set mpm_projection=imls
     python -m petscmpm.bench --contact --particles 1e6 --ranks 1
 
-Runs options/bench_block.opts (2D elastic block, 4 particles per cell, linear elastic) for
+Runs options/bench_block.opts (2D elastic block, 4 particles per cell, linear elastic;
+``--dim 3``: options/bench_block_3d.opts, the 3D block at 8 particles per cell) for
 ``--steps`` steps at each size/shape/rank count, and prints a Markdown table of
 particle-steps per second per core, parallel efficiency and the share of each PETSc log
 phase (Shape, P2G, Grid update, G2P, Material, Migration; the same phases are PETSc log
@@ -24,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
@@ -49,9 +49,13 @@ SCHEME_VARIANTS = {
 }
 
 
-def block_h(npart):
-    """Cell size of the unit benchmark block that holds about ``npart`` particles at 4 ppc."""
-    return 1.0 / max(2, round(math.sqrt(npart / 4)))
+def block_h(npart, dim=2):
+    """Cell size of the unit benchmark block that holds about ``npart`` particles at 2^dim
+    per cell."""
+    return 1.0 / max(2, round((npart / 2**dim) ** (1.0 / dim)))
+
+
+BLOCK_OPTS = {2: "options/bench_block.opts", 3: "options/bench_block_3d.opts"}
 
 
 def run(h, shape, ranks, steps, opts="options/bench_block.opts", extra=()):
@@ -73,6 +77,9 @@ def main(argv=None):
     ap.add_argument("--shapes", default="linear,ugimp")
     ap.add_argument("--ranks", default="1,2")
     ap.add_argument("--steps", type=int, default=30)
+    ap.add_argument("--dim", type=int, default=2, choices=(2, 3),
+                    help="main table: the 2D block (options/bench_block.opts) or the 3D one "
+                    "(options/bench_block_3d.opts, 8 particles per cell)")
     ap.add_argument("--set", action="append", default=[],
                     help="extra option for every run of the main table, as -name=value "
                     "(repeatable), e.g. mpm_projection=imls")
@@ -131,7 +138,7 @@ def main(argv=None):
     for shape in a.shapes.split(","):
         kernel = None if a.no_reference else refkernel.matching(
             shape, given.get("-mpm_velocity_update", "flip"),
-            given.get("-mpm_material", "linear_elastic"))
+            given.get("-mpm_material", "linear_elastic"), a.dim)
         for npart in (float(s) for s in a.particles.split(",")):
             rank_list = [int(r) for r in a.ranks.split(",")]
             best, c_rate, c_eff, c_count = {}, 0.0, {}, 0
@@ -143,7 +150,8 @@ def main(argv=None):
                         c_count, r = refkernel.run(kernel, refkernel.grid_for(kernel, npart),
                                                    a.steps)
                         c_rate = max(c_rate, r)
-                    s = run(block_h(npart), shape, ranks, a.steps, extra=extra)
+                    s = run(block_h(npart, a.dim), shape, ranks, a.steps,
+                            opts=BLOCK_OPTS[a.dim], extra=extra)
                     if ranks not in best or s["particle_steps_per_s"] > \
                             best[ranks]["particle_steps_per_s"]:
                         best[ranks] = s

@@ -10,7 +10,8 @@ the columns being the strips of width s = h / ppc (-mpm_ppc) around the lattice 
 On the lattice a particle's mass is rho s^dim, so this is exactly -sum_i rho_i g dz_i of
 the material above it: a layered, sloping or overhanging scene gets its own overburden, each
 body its own density.  The horizontal and out-of-plane stresses are sigma_h = sigma_zz =
-K0 sigma_v (both horizontal stresses in 3D) with the body's -body_NAME_k0 (default nu / (1 - nu), the elastic value of a
+K0 sigma_v (both horizontal stresses in 3D) with the body's -body_NAME_k0 (default
+nu / (1 - nu), the elastic value of a
 laterally confined layer); the shear stress is zero.  A column that spans several ranks
 (the y direction is split) adds the weights of the ranks above it: every rank contributes
 its columns' totals and sums those of the ranks above.

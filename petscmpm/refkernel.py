@@ -8,7 +8,6 @@ shared machine.  The kernels are plain serial C programs of one explicit MPM ste
 
 from __future__ import annotations
 
-import math
 import os
 import re
 import subprocess
@@ -17,13 +16,21 @@ from pathlib import Path
 # name -> (petscmpm options it matches, particles for a given ng, extra gcc flags)
 KERNELS = {
     "mpm2d_linear": {
-        "match": {"shape": "linear", "velocity_update": "flip", "material": "linear_elastic"},
+        "match": {"shape": "linear", "velocity_update": "flip", "material": "linear_elastic",
+                  "dim": 2},
         "particles": lambda ng: 4 * ng * ng,          # the unit box, 2 x 2 per cell
         "flags": [],
     },
     "mpm2d_bspline2_apic": {
-        "match": {"shape": "bspline2", "velocity_update": "apic", "material": "neo_hookean"},
+        "match": {"shape": "bspline2", "velocity_update": "apic", "material": "neo_hookean",
+                  "dim": 2},
         "particles": lambda ng: 2.56 * ng * ng,  # [0.1, 0.9]^2, 2 x 2 per cell
+        "flags": ["-fopenmp"],
+    },
+    "mpm3d_bspline2_apic": {
+        "match": {"shape": "bspline2", "velocity_update": "apic", "material": "neo_hookean",
+                  "dim": 3},
+        "particles": lambda ng: ng ** 3,  # [0.25, 0.75]^3, 2 x 2 x 2 per cell
         "flags": ["-fopenmp"],
     },
 }
@@ -37,9 +44,9 @@ def source_dir() -> Path:
     return Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "refkernel"
 
 
-def matching(shape, update, material):
+def matching(shape, update, material, dim=2):
     """The kernel doing the same work as this petscmpm configuration, or None."""
-    want = {"shape": shape, "velocity_update": update, "material": material}
+    want = {"shape": shape, "velocity_update": update, "material": material, "dim": dim}
     for name, k in KERNELS.items():
         if k["match"] == want:
             return name
@@ -48,7 +55,8 @@ def matching(shape, update, material):
 
 def grid_for(name, particles):
     """Cells per side that give the kernel about ``particles`` particles."""
-    return max(2, round(math.sqrt(particles / KERNELS[name]["particles"](1))))
+    dim = KERNELS[name]["match"]["dim"]
+    return max(2, round((particles / KERNELS[name]["particles"](1)) ** (1.0 / dim)))
 
 
 def build(name, cache=None) -> Path:
