@@ -1,7 +1,9 @@
 """Laterally confined column under self-weight (issue 5).
 
 Column of height l0 and width w on a fixed base, rollers on both sides, free top, gravity
--g e_y, neo-Hookean (or linear elastic).  Uniaxial strain makes the exact stress
+-g e_y, neo-Hookean (or linear elastic).  In 3D (-mpm_dim 3) the column is w x w x l0,
+vertical along z with rollers on its four sides: the same uniaxial strain, so the same
+exact solution with Y the vertical reference coordinate (z).  Uniaxial strain makes the exact stress
 independent of the constitutive law in the reference coordinate Y:
     sigma_yy(Y) = -rho_0 g (l0 - Y)
 (the first Piola-Kirchhoff P_yy balances the weight below... above Y, and for
@@ -21,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from petscmpm.case import Case
+from petscmpm.grid import FACES
 from petscmpm.options import Option
 from petscmpm.particles import REAL
 
@@ -40,7 +43,7 @@ class Column(Case):
     name = "column"
     prefix = "column_"
     shape_options = ("column_height", "column_width")  # set the domain/region
-    dims = (2,)
+    dims = (2, 3)
     default_material = "neo_hookean"
 
     def __init__(self, reader, dim):
@@ -48,19 +51,21 @@ class Column(Case):
         self.l0, self.width, self.E, self.nu, self.rho, self.g = self.read_options(reader, OPTIONS)
 
     def domain(self):
-        return (0.0, 0.0), (self.width, self.l0)
+        return (0.0,) * self.dim, (self.width,) * (self.dim - 1) + (self.l0,)
 
     def boundary_conditions(self):
-        return {"xmin": "roller", "xmax": "roller", "ymin": "fixed", "ymax": "free"}
+        """Rollers on the sides, the base (the lowest face of the last axis) fixed."""
+        sides = {f: "roller" for f in FACES[: 2 * (self.dim - 1)]}
+        return {**sides, FACES[2 * self.dim - 2]: "fixed", FACES[2 * self.dim - 1]: "free"}
 
     def material_parameters(self):
         return {"E": self.E, "nu": self.nu, "density": self.rho}
 
     def gravity(self):
-        return (0.0, -self.g)
+        return (0.0,) * (self.dim - 1) + (-self.g,)
 
     def fields(self):
-        return [("X0", 2, REAL)]
+        return [("X0", self.dim, REAL)]
 
     def exact_syy(self, Y):
         return -self.rho * self.g * (self.l0 - Y)
@@ -88,15 +93,18 @@ class Column(Case):
         from petscmpm.recovery import recovered_stress
 
         rec = recovered_stress(sim)
+        d = self.dim
+        z, zz = d - 1, d * d - 1  # the vertical axis and its normal stress component
         with sim.particles.access("X0", "x", "stress", "vol0", "F") as (X, x, s, v0, F):
-            J = F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2]
+            J = F[:, 0] * F[:, 3] - F[:, 1] * F[:, 2] if d == 2 else \
+                np.linalg.det(F.reshape(-1, 3, 3))
             vol = v0[:, 0] * J
-            exact = self.exact_syy(X[:, 1])
-            du = (x[:, 1] - X[:, 1]) - self.exact_uy(X[:, 1], sim.material)
-            loc = np.array([np.sum(np.abs(s[:, 3] - exact) * vol),
+            exact = self.exact_syy(X[:, z])
+            du = (x[:, z] - X[:, z]) - self.exact_uy(X[:, z], sim.material)
+            loc = np.array([np.sum(np.abs(s[:, zz] - exact) * vol),
                             v0[:, 0].sum(), float(np.sum(v0[:, 0] * du * du)),
-                            np.sum(np.abs(rec[:, 3] - exact) * vol),
-                            float(np.max(1 - F[:, 3], initial=0.0))])
+                            np.sum(np.abs(rec[:, zz] - exact) * vol),
+                            float(np.max(1 - F[:, zz], initial=0.0))])
         tot = sim.mpi.allreduce(loc[:4])
         strain = sim.mpi.allreduce(loc[4], op=_max())
         top = abs(float(self.exact_uy(np.array([self.l0]), sim.material)[0]))

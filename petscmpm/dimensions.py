@@ -19,6 +19,7 @@ PLANE_ONLY = {
     "mpm_filter": ("none",),
     "mpm_twophase": ("none",),
     "mpm_geometry": ("plane",),
+    "mpm_implicit_frame": ("updated",),
 }
 
 

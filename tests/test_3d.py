@@ -216,3 +216,20 @@ def test_3d_scene_seeds_spheres_and_cylinders_and_installs_the_k0_stress():
     worst = COMM.allreduce(max(zz, k0), op=MAX)
     PETSc.Sys.Print(f"\nsphere/cylinder volume errors {rel}, K0 stress error {worst:.1e}")
     assert all_true(np.all(np.abs(rel) < 0.05) and worst <= 1e-12 and vols[2] > 0)
+
+
+def test_3d_implicit_column_under_self_weight_converges_to_the_exact_solution():
+    # Claim (issue 21): the implicit Newton-Krylov stepper runs in 3D (the 3D neo-Hookean
+    # tangent): the w x w x l0 column on rollers under its weight has the exact uniaxial
+    # solution sigma_zz = -rho g (l0 - Z) (cases/column.py); its stress error falls under
+    # refinement (measured 2.16e-2, 6.53e-3, 2.14e-3 at h = 1/8, 1/16, 1/32: fitted rate
+    # 1.67; bound 1.5) and equals the 2D column's (the same uniaxial problem on the same
+    # lattice columns: measured agreement 1e-11; bound 1e-8 relative, Newton's tolerance).
+    base = read_opts_file("column_self_weight.opts")
+    hs = [1 / 8, 1 / 16, 1 / 32]
+    e3 = [run_case({**base, "mpm_dim": 3, "mpm_h": h}).summary["errors"]["stress_normalised"]
+          for h in hs]
+    e2 = run_case({**base, "mpm_h": hs[-1]}).summary["errors"]["stress_normalised"]
+    rate = fitted_rate(hs, e3)
+    PETSc.Sys.Print(f"\n3D column stress errors {e3}, rate {rate:.2f}; 2D at h = 1/32: {e2}")
+    assert all_true(rate >= 1.5 and abs(e3[-1] - e2) <= 1e-8 * e2), (e3, e2)

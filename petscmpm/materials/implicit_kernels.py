@@ -24,9 +24,25 @@ import numpy as np
 
 @nb.njit(cache=True, inline="always")
 def _inv(F, dim, out):
+    """out = F^-1 (row-major, by cofactors); returns det F."""
     if dim == 1:
         out[0] = 1.0 / F[0]
         return F[0]
+    if dim == 3:
+        c0 = F[4] * F[8] - F[5] * F[7]
+        c1 = F[5] * F[6] - F[3] * F[8]
+        c2 = F[3] * F[7] - F[4] * F[6]
+        J = F[0] * c0 + F[1] * c1 + F[2] * c2
+        out[0] = c0 / J
+        out[1] = (F[2] * F[7] - F[1] * F[8]) / J
+        out[2] = (F[1] * F[5] - F[2] * F[4]) / J
+        out[3] = c1 / J
+        out[4] = (F[0] * F[8] - F[2] * F[6]) / J
+        out[5] = (F[2] * F[3] - F[0] * F[5]) / J
+        out[6] = c2 / J
+        out[7] = (F[1] * F[6] - F[0] * F[7]) / J
+        out[8] = (F[0] * F[4] - F[1] * F[3]) / J
+        return J
     J = F[0] * F[3] - F[1] * F[2]
     out[0] = F[3] / J
     out[1] = -F[1] / J
@@ -39,7 +55,7 @@ def _inv(F, dim, out):
 def trial_kinematics(H, Fn, Ft):
     """F_trial = (I + H) F^n for every particle."""
     n, dd = H.shape
-    dim = 1 if dd == 1 else 2
+    dim = 1 if dd == 1 else 2 if dd == 4 else 3
     for p in range(n):
         for a in range(dim):
             for b in range(dim):
@@ -53,7 +69,7 @@ def trial_kinematics(H, Fn, Ft):
 def relative_pk1(H, sigma, P):
     """P_Δ = det(I + H) σ (I + H)^{-T}."""
     n, dd = H.shape
-    dim = 1 if dd == 1 else 2
+    dim = 1 if dd == 1 else 2 if dd == 4 else 3
     Fd = np.empty(dd)
     Fi = np.empty(dd)
     for p in range(n):
@@ -75,7 +91,7 @@ def neo_hookean_tangent(Ft, Fn, lame, T):
     """A_Δ (n, dim^4), index ((a*dim + A)*dim + b)*dim + B, for the neo-Hookean solid;
     ``lame`` rows [λ, μ] (one, or one per particle)."""
     n, dd = Ft.shape
-    dim = 1 if dd == 1 else 2
+    dim = 1 if dd == 1 else 2 if dd == 4 else 3
     Fi = np.empty(dd)
     Fn_inv = np.empty(dd)
     A0 = np.empty(dd * dd)
@@ -131,7 +147,7 @@ def linear_elastic_trial(H, eps_n, lame, sigma0, eps_t, sigma):
     """ε_trial = ε^n + sym H, σ = σ_0 + λ tr ε I + 2 μ ε (plane strain / uniaxial strain);
     ``lame`` rows [λ, μ] (one, or one per particle), ``sigma0`` (n, dd) or empty."""
     n, dd = H.shape
-    dim = 1 if dd == 1 else 2
+    dim = 1 if dd == 1 else 2 if dd == 4 else 3
     pre = sigma0.shape[0] == n and n > 0
     for p in range(n):
         q = p if lame.shape[0] > 1 else 0

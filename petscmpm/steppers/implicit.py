@@ -64,10 +64,7 @@ def tangent_triplets(idx, gw, vol0, F, T, dim, rows, cols, vals):
     n, nn = idx.shape
     q = 0
     for p in range(n):
-        if dim == 1:
-            vol = vol0[p, 0] * F[p, 0]
-        else:
-            vol = vol0[p, 0] * (F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2])
+        vol = vol0[p, 0] * transfer.det(F[p], dim)
         for k in range(nn):
             if transfer.no_gradient(gw, p, k, dim):
                 continue
@@ -145,6 +142,7 @@ def assemble_residual(g, o_fint, dim, mass, free, du, x, du_bc, a_coef, a_off, o
 
 class ImplicitStepper:
     name = "implicit"
+    dims = (1, 2, 3)  # -mpm_dim values (petscmpm.dimensions; the total frame is plane)
     uses_solver = True
     genalpha = False
 
