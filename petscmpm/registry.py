@@ -44,7 +44,8 @@ def _builtin(kind: str) -> dict:
                   "consolidation": "petscmpm.consolidation:Consolidation",
                   "fall_cone": "petscmpm.fall_cone:FallCone",
                   "quickness": "petscmpm.quickness:Quickness",
-                  "landslide": "petscmpm.landslide:Landslide"},
+                  "landslide": "petscmpm.landslide:Landslide",
+                  "collapse": "petscmpm.collapse:Collapse"},
     }[kind]
 
 

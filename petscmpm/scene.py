@@ -138,7 +138,7 @@ class Scene(Case):
             with open(self.reaction_file, "w") as fh:
                 fh.write(",".join(["step", "time"] + [
                     f"{bc.name}_{q}_{c}" for bc in self.region_bcs for q in ("u", "R")
-                    for c in "xy"[: self.dim]]) + "\n")
+                    for c in "xyz"[: self.dim]]) + "\n")
 
     def adopt(self, sim, missing):
         """Profiles held in fields the restored state lacked are applied again."""

@@ -233,3 +233,27 @@ def test_3d_implicit_column_under_self_weight_converges_to_the_exact_solution():
     rate = fitted_rate(hs, e3)
     PETSc.Sys.Print(f"\n3D column stress errors {e3}, rate {rate:.2f}; 2D at h = 1/32: {e2}")
     assert all_true(rate >= 1.5 and abs(e3[-1] - e2) <= 1e-8 * e2), (e3, e2)
+
+
+def test_3d_scene_restart_is_bit_identical():
+    # Claim: checkpoints hold a 3D run: a neo-Hookean sphere falling onto an elastic layer
+    # (a 3D scene, bspline2, APIC) stopped at step 10 and continued from its checkpoint
+    # ends bit for bit where the uninterrupted 20-step run ends, on 2 ranks.
+    d = COMM.bcast(tempfile.mkdtemp(prefix="petscmpm-3dck-") if COMM.rank == 0 else None)
+    o = {"mpm_case": "scene", "mpm_dim": 3, "scene_domain": "0,0,0,0.5,0.5,0.5",
+         "scene_bodies": "layer,ball", "body_layer_geometry": "box:0,0,0,0.5,0.5,0.125",
+         "body_layer_material": "linear_elastic", "body_layer_E": 1e6,
+         "body_ball_geometry": "sphere:0.25,0.25,0.3,0.1", "body_ball_material": "neo_hookean",
+         "body_ball_E": 1e6, "body_ball_velocity": "0,0,-2", "mpm_gravity": "0,0,-9.81",
+         "mpm_bc_zmin": "fixed", "mpm_h": 0.0625, "mpm_ppc": 2, "mpm_shape": "bspline2",
+         "mpm_velocity_update": "apic", "mpm_final_time": 10.0, "mpm_checkpoint_interval": 10}
+    names = ["x", "v", "stress", "F", "B"]
+    full = run_case({**o, "mpm_max_steps": 20, "mpm_checkpoint": os.path.join(d, "a")})
+    fa = COMM.bcast(full.gather_fields(names))
+    run_case({**o, "mpm_max_steps": 10, "mpm_checkpoint": os.path.join(d, "b")})
+    cont = run_case({**o, "mpm_max_steps": 20, "mpm_checkpoint": os.path.join(d, "c"),
+                     "mpm_restart": os.path.join(d, "b-10.h5")})
+    fc = COMM.bcast(cont.gather_fields(names))
+    moved = float(np.abs(fa["x"] - fc["x"]).max()) if fa["x"].shape == fc["x"].shape else 1.0
+    same = all(np.array_equal(fa[k], fc[k]) for k in fa) and cont.time == full.time
+    assert all_true(same and cont.step_count == 20), moved

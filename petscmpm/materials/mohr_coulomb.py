@@ -33,6 +33,7 @@ import numpy as np
 from petscmpm.errors import UserError
 from petscmpm.materials.base import row
 from petscmpm.materials.plane_plastic import PlanePlastic
+from petscmpm.materials.spectral import eigenvalues, jacobi
 from petscmpm.options import Option
 from petscmpm.transfer import update_f_row
 
@@ -300,6 +301,66 @@ def _update(L, dt, lame, prm, F, stress, szz, xi):
         xi[p, 0] += dxi
 
 
+@nb.njit(cache=True)
+def _update_3d(L, dt, lame, prm, F, stress, xi):
+    """Explicit 3D: F, the Jaumann-rate elastic trial stress sigma + dt (C : D + W sigma -
+    sigma W) and the principal return, in place.  The yield check takes the closed-form
+    principal stresses (materials.spectral); only a yielding point finds its eigenvectors
+    (Jacobi) and gets sigma = sum_i sigma'_i n_i n_i^T (isotropy: the trial's axes)."""
+    Fn = np.empty(9)
+    A = np.empty((3, 3))
+    V = np.empty((3, 3))
+    s = np.empty(3)
+    sout = np.empty(3)
+    Ds = np.empty((3, 3))
+    tr_ = np.empty(9)
+    for p in range(stress.shape[0]):
+        update_f_row(L, dt, F, p, 3, Fn)
+        q = row(lame, p)
+        lam, mu = lame[q, 0], lame[q, 1]
+        q = row(prm, p)
+        div = L[p, 0] + L[p, 4] + L[p, 8]
+        for a in range(3):
+            for b in range(3):
+                d_ab = 0.5 * (L[p, 3 * a + b] + L[p, 3 * b + a])
+                spin = 0.0  # (W sigma - sigma W)_ab, W = (L - L^T) / 2
+                for k in range(3):
+                    spin += 0.5 * (L[p, 3 * a + k] - L[p, 3 * k + a]) * stress[p, 3 * k + b] \
+                        - stress[p, 3 * a + k] * 0.5 * (L[p, 3 * k + b] - L[p, 3 * b + k])
+                tr_[3 * a + b] = stress[p, 3 * a + b] + dt * (
+                    2.0 * mu * d_ab + (lam * div if a == b else 0.0) + spin)
+        for a in range(3):  # symmetric to round-off: keep it exactly symmetric
+            for b in range(a + 1, 3):
+                m = 0.5 * (tr_[3 * a + b] + tr_[3 * b + a])
+                tr_[3 * a + b] = m
+                tr_[3 * b + a] = m
+        c_, sp, cp = strength(prm, q, xi[p, 0])  # softening lagged: the step's start
+        T = prm[q, 4]
+        e0, _, e2 = eigenvalues(tr_[0], tr_[4], tr_[8], tr_[1], tr_[2], tr_[5])
+        f = (e0 - e2) + (e0 + e2) * sp - 2.0 * c_ * cp
+        if e0 <= T and f <= 1e-14 * (abs(e0) + abs(e2) + 2.0 * c_ * cp + 1e-300):
+            for a in range(9):
+                stress[p, a] = tr_[a]
+            continue
+        for a in range(3):
+            for b in range(3):
+                A[a, b] = tr_[3 * a + b]
+        jacobi(A, V)
+        for i in range(3):
+            s[i] = A[i, i]
+        order = np.argsort(-s)
+        ss = s[order]
+        _, dxi = principal_return(ss, lam, mu, c_, sp, cp, prm[q, 3], T, sout, Ds)
+        for a in range(3):
+            for b in range(3):
+                v = 0.0
+                for i in range(3):
+                    k = order[i]
+                    v += sout[i] * V[a, k] * V[b, k]
+                stress[p, 3 * a + b] = v
+        xi[p, 0] += dxi
+
+
 @nb.njit(inline="always")
 def small_strain_trial(H, lam, mu, stress_n, szz_n, p):
     """The trial stress (xx, yy, zz, xy) sigma^n + C : sym(H_p) of plane strain."""
@@ -350,15 +411,21 @@ def _trial_implicit(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, xi, tangen
 
 class MohrCoulomb(PlanePlastic):
     name = "mohr_coulomb"
+    dims = (2, 3)  # plane strain, and 3D explicit (the 3D principal return)
     axisymmetric_capable = True
     params_field = "mc_params"
     profile_parameters = ("E", "nu", "density", "mc_c", "mc_phi", "mc_psi", "mc_tension")
 
     def __init__(self, reader, dim, given=None):
         super().__init__(reader, dim, given)
-        if dim != 2:
+        if dim not in self.dims:
             raise UserError("option -mpm_material: value 'mohr_coulomb' is not allowed with "
-                            f"-mpm_dim {dim}; the Mohr-Coulomb model is plane strain (2D)")
+                            f"-mpm_dim {dim}; the Mohr-Coulomb model is 2D or 3D")
+        stepper = reader.database.getString("mpm_stepper", "explicit")
+        if dim == 3 and stepper == "implicit":
+            raise UserError("option -mpm_stepper: value 'implicit' is not allowed with "
+                            "-mpm_material mohr_coulomb in 3D (no 3D consistent tangent "
+                            "yet); use explicit or genalpha")
         reader.declare(*OPTIONS)
         self.c = reader.get("mpm_mc_c")
         self.phi = reader.get("mpm_mc_phi")
@@ -401,6 +468,11 @@ class MohrCoulomb(PlanePlastic):
 
     def update(self, particles, L, dt):
         if L is None:
+            return
+        if self.dim == 3:
+            with particles.access("F", "stress", "plastic_shear_strain") as (F, s, xi), \
+                    self.lame(particles) as lame, self.parameters(particles) as prm:
+                _update_3d(L, dt, lame, prm, F, s, xi)
             return
         with particles.access("F", "stress", "stress_zz", "plastic_shear_strain") as (
                 F, s, szz, xi), self.lame(particles) as lame, self.parameters(particles) as prm:

@@ -35,6 +35,23 @@ def elastic_energy(vol0, stress, szz, lame):
     return e
 
 
+@nb.njit(cache=True)
+def elastic_energy_3d(vol0, stress, lame):
+    """``elastic_energy`` of a full 3D stress (n, 9)."""
+    e = 0.0
+    for p in range(stress.shape[0]):
+        q = row(lame, p)
+        lam, mu = lame[q, 0], lame[q, 1]
+        E = mu * (3.0 * lam + 2.0 * mu) / (lam + mu)
+        nu = lam / (2.0 * (lam + mu))
+        ss = 0.0
+        for a in range(9):
+            ss += stress[p, a] * stress[p, a]
+        t = stress[p, 0] + stress[p, 4] + stress[p, 8]
+        e += vol0[p, 0] * ((1.0 + nu) * ss - nu * t * t) / (2.0 * E)
+    return e
+
+
 class PlanePlastic(ElasticBase):
     """Base of the plane-strain plastic models; subclasses set ``params_field`` (the name
     of their per-particle parameter rows), ``_row()`` and ``trial_kernel``."""
@@ -47,7 +64,9 @@ class PlanePlastic(ElasticBase):
     elastic_parameters = {"E", "nu", "density"}
 
     def own_fields(self):
-        out = [("stress_zz", 1, REAL), ("plastic_shear_strain", 1, REAL)]
+        # the out-of-plane stress of plane strain (3D carries it in the stress itself)
+        out = [("stress_zz", 1, REAL)] if self.dim == 2 else []
+        out += [("plastic_shear_strain", 1, REAL)]
         if self.profiled - self.elastic_parameters:
             out.append((self.params_field, self._row().shape[1], REAL))
         return out
@@ -62,6 +81,9 @@ class PlanePlastic(ElasticBase):
         """Start unstressed (a scene installs K0 or gravity-loads)."""
 
     def strain_energy(self, particles) -> float:
+        if self.dim == 3:
+            with particles.access("vol0", "stress") as (v0, s), self.lame(particles) as lame:
+                return elastic_energy_3d(v0, s, lame)
         with particles.access("vol0", "stress", "stress_zz") as (v0, s, szz), \
                 self.lame(particles) as lame:
             return elastic_energy(v0, s, szz, lame)
