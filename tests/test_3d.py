@@ -3,6 +3,7 @@ partition of unity next to rank boundaries, 3D output and the one-line refusals.
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 
@@ -257,3 +258,75 @@ def test_3d_scene_restart_is_bit_identical():
     moved = float(np.abs(fa["x"] - fc["x"]).max()) if fa["x"].shape == fc["x"].shape else 1.0
     same = all(np.array_equal(fa[k], fc[k]) for k in fa) and cont.time == full.time
     assert all_true(same and cont.step_count == 20), moved
+
+
+def _mc_state(n, E=1e6, nu=0.3, phi=30.0, psi=5.0, c=1e3):
+    lam, mu = E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
+    p, s = math.radians(phi), math.radians(psi)
+    prm = np.array([[c, math.sin(p), math.cos(p), math.sin(s), 1e300, c, p, 0.0, p]])
+    return np.array([[lam, mu]]), prm
+
+
+def test_3d_mohr_coulomb_return_is_the_plane_strain_one_in_plane_and_stays_on_the_surface():
+    # Claims (the 3D principal return, materials/mohr_coulomb._update_3d): (1) under
+    # plane-strain velocity gradients (no z row or column) it gives the 2D model's stresses,
+    # sigma_zz and plastic strain (the 2D carries sigma_zz; measured 7e-16; bound 1e-12
+    # relative: the eigenvectors from Jacobi against the closed form in plane);
+    # (2) under general 3D gradients every yielding point ends on the surface f = 0
+    # and none lies beyond it (measured |f| <= 1e-13 c; bound 1e-9 c; 17 % of the points
+    # yield in the last step) with a symmetric stress.
+    from petscmpm.materials.mohr_coulomb import _update, _update_3d
+
+    rng = np.random.default_rng(1)
+    n, dt = 200, 1e-3
+    lame, prm = _mc_state(n)
+    F2, F3 = np.tile(np.eye(2).reshape(-1), (n, 1)), np.tile(np.eye(3).reshape(-1), (n, 1))
+    s2, szz, x2 = np.full((n, 4), -2e4), np.full((n, 1), -2e4), np.zeros((n, 1))
+    s2[:, 1:3] = 0.0
+    s3, x3 = np.zeros((n, 9)), np.zeros((n, 1))
+    s3[:, [0, 4, 8]] = -2e4
+    for _ in range(300):
+        L2 = rng.normal(size=(n, 4)) * 2.0
+        L3 = np.zeros((n, 9))
+        L3[:, [0, 1, 3, 4]] = L2
+        _update(L2, dt, lame, prm, F2, s2, szz, x2)
+        _update_3d(L3, dt, lame, prm, F3, s3, x3)
+    plane = max(np.abs(s3[:, [0, 1, 3, 4]] - s2).max(), np.abs(s3[:, 8] - szz[:, 0]).max()) \
+        / np.abs(s2).max()
+    for _ in range(300):
+        before = x3.copy()
+        _update_3d(rng.normal(size=(n, 9)) * 2.0, dt, lame, prm, F3, s3, x3)
+    S = s3.reshape(-1, 3, 3)
+    ev = np.linalg.eigvalsh(S)[:, ::-1]
+    f = (ev[:, 0] - ev[:, 2]) + (ev[:, 0] + ev[:, 2]) * prm[0, 1] - 2 * prm[0, 0] * prm[0, 2]
+    yielded = x3[:, 0] > before[:, 0]  # plastic in the last step: on the surface
+    on = max(np.abs(f[yielded]).max(), f.max()) / prm[0, 0]
+    sym = np.abs(S - S.transpose(0, 2, 1)).max() / np.abs(S).max()
+    assert plane <= 1e-12 and x2.max() > 0 and yielded.mean() > 0.1 and on <= 1e-9 \
+        and sym <= 1e-12, (plane, on, sym)
+
+
+def test_spectral_decomposition_of_symmetric_tensors():
+    # Claim: the Jacobi eigenvectors and eigenvalues (materials.spectral) reproduce the
+    # tensor and numpy's eigenvalues to round-off, also for (nearly) repeated eigenvalues
+    # (1e-12 of the norm); the closed form (Smith 1961), used only to find the clearly
+    # elastic points, to 1e-7 (its acos is ill-conditioned at a double root: measured
+    # 2.4e-9 for eigenvalues 1 +- 1e-9, 3; the return's margin is 1e-7).
+    from petscmpm.materials.spectral import eigenvalues, jacobi
+
+    rng = np.random.default_rng(3)
+    mats = [rng.normal(size=(3, 3)) for _ in range(50)]
+    mats = [0.5 * (m + m.T) for m in mats] + [np.diag([2.0, 2.0, -1.0]), np.eye(3) * 5.0,
+                                              np.array([[1, 1e-9, 0], [1e-9, 1, 0], [0, 0, 3]])]
+    worst = closed = 0.0
+    for m in mats:
+        ref = np.linalg.eigvalsh(m)[::-1]
+        e = np.array(eigenvalues(m[0, 0], m[1, 1], m[2, 2], m[0, 1], m[0, 2], m[1, 2]))
+        A, V = m.copy(), np.empty((3, 3))
+        jacobi(A, V)
+        back = V @ np.diag(np.diag(A)) @ V.T
+        scale = np.abs(m).max()
+        closed = max(closed, np.abs(e - ref).max() / scale)
+        worst = max(worst, np.abs(np.sort(np.diag(A))[::-1] - ref).max() / scale,
+                    np.abs(back - m).max() / scale, np.abs(V.T @ V - np.eye(3)).max())
+    assert worst <= 1e-12 and closed <= 1e-7, (worst, closed)

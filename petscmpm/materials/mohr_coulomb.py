@@ -305,8 +305,9 @@ def _update(L, dt, lame, prm, F, stress, szz, xi):
 def _update_3d(L, dt, lame, prm, F, stress, xi):
     """Explicit 3D: F, the Jaumann-rate elastic trial stress sigma + dt (C : D + W sigma -
     sigma W) and the principal return, in place.  The yield check takes the closed-form
-    principal stresses (materials.spectral); only a yielding point finds its eigenvectors
-    (Jacobi) and gets sigma = sum_i sigma'_i n_i n_i^T (isotropy: the trial's axes)."""
+    principal stresses (materials.spectral); only a point at or beyond the surface finds its
+    eigenvectors (Jacobi) and gets sigma = sum_i sigma'_i n_i n_i^T (isotropy: the trial's
+    axes)."""
     Fn = np.empty(9)
     A = np.empty((3, 3))
     V = np.empty((3, 3))
@@ -338,7 +339,11 @@ def _update_3d(L, dt, lame, prm, F, stress, xi):
         T = prm[q, 4]
         e0, _, e2 = eigenvalues(tr_[0], tr_[4], tr_[8], tr_[1], tr_[2], tr_[5])
         f = (e0 - e2) + (e0 + e2) * sp - 2.0 * c_ * cp
-        if e0 <= T and f <= 1e-14 * (abs(e0) + abs(e2) + 2.0 * c_ * cp + 1e-300):
+        # clearly elastic by the closed form (its eigenvalues err by up to ~1e-8 of the
+        # stress near a double root, Smith's acos): the rest go the exact Jacobi way,
+        # whose return decides elastic or plastic itself
+        margin = 1e-7 * (abs(e0) + abs(e2) + 2.0 * c_ * cp + 1e-300)
+        if e0 <= T - margin and f <= -margin:
             for a in range(9):
                 stress[p, a] = tr_[a]
             continue
