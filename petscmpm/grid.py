@@ -60,6 +60,11 @@ class Grid:
         (gs, gm) = self.da.getGhostCorners()
         self.ghost_start = np.array(gs[:dim], dtype=np.int64)
         self.ghost_size = np.array(gm[:dim], dtype=np.int64)
+        # coordinates of the ghosted local nodes, x fastest: lo + h (local index + start)
+        axes = [self.lo[d] + self.h * (np.arange(self.ghost_size[d]) + self.ghost_start[d])
+                for d in range(dim)]
+        self.local_nodes = np.ascontiguousarray(np.stack(
+            np.meshgrid(*axes[::-1], indexing="ij")[::-1], axis=-1).reshape(-1, dim))
         ranges = self.da.getRanges()
         self.owned_start = np.array([r[0] for r in ranges], dtype=np.int64)
         self.owned_end = np.array([r[1] for r in ranges], dtype=np.int64)

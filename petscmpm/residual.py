@@ -113,7 +113,7 @@ class ResidualAssembly:
             stray, self.jmax = transfer.p2g(cache.idx, cache.w, cache.gw, fv["mass"], vecs,
                                  self.no_affine if affine is None else affine,
                                  transfer.AFFINE_NONE if affine is None else affine_kind,
-                                 fv["x"], g.lo, g.h, g.ghost_start, g.ghost_size, fv["vol0"],
+                                 fv["x"], g.local_nodes, g.h, fv["vol0"],
                                  fv["F"], fv["stress"] if stress is None else stress,
                                  fv.get("body_force", self.no_body), self.gravity,
                                  fv.get("r0", self.no_hoop), fv.get("stress_zz", self.no_hoop),

@@ -46,27 +46,17 @@ def no_gradient(gw, p, k, dim):
 
 
 @nb.njit(cache=True, inline="always")
-def node_offset(idx, x, lo, h, gstart, gsize, dim, r):
-    """r = x_i - x_p for local node index ``idx``."""
-    if dim == 1:
-        r[0] = lo[0] + h * (idx + gstart[0]) - x[0]
-    elif dim == 2:
-        ix = idx % gsize[0]
-        iy = idx // gsize[0]
-        r[0] = lo[0] + h * (ix + gstart[0]) - x[0]
-        r[1] = lo[1] + h * (iy + gstart[1]) - x[1]
-    else:
-        ix = idx % gsize[0]
-        iy = (idx // gsize[0]) % gsize[1]
-        iz = idx // (gsize[0] * gsize[1])
-        r[0] = lo[0] + h * (ix + gstart[0]) - x[0]
-        r[1] = lo[1] + h * (iy + gstart[1]) - x[1]
-        r[2] = lo[2] + h * (iz + gstart[2]) - x[2]
+def node_offset(idx, x, nodes, dim, r):
+    """r = x_i - x_p for local node index ``idx``; ``nodes`` (local nodes, dim) holds the
+    coordinates of the ghosted local nodes (Grid.local_nodes: a load, where decoding the
+    index costs an integer division per direction, 3 per node in 3D)."""
+    for a in range(dim):
+        r[a] = nodes[idx, a] - x[a]
 
 
 @nb.njit(cache=True)
-def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vol0, F,
-        stress, body, gravity, r0, szz, mode, out):
+def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, nodes, h, vol0, F, stress, body,
+        gravity, r0, szz, mode, out):
     """Accumulate the P2G layout (see module doc) of every particle into ``out``.
 
     ``vecs`` (n, k*dim): particle vectors mapped mass-weighted (velocity first); ``affine``
@@ -93,6 +83,7 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
     ba = np.empty(dim)
     r = np.empty(dim)
     C = np.zeros(dim * dim)
+    Dscratch = np.zeros(dim * dim)
     jmax = 1.0
     for p in range(n):
         mp = mass[p, 0]
@@ -107,7 +98,7 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
             # reproduce linear fields; > 0 and consistent when a GIMP domain crosses the axis)
             rbar = 0.0
             for k in range(nn):
-                node_offset(idx[p, k], x[p], lo, h, gstart, gsize, dim, r)
+                node_offset(idx[p, k], x[p], nodes, dim, r)
                 rbar += w[p, k] * (x[p, 0] + r[0])
             if rbar > 1e-12 * h:
                 hoop_force = vol * szz[p, 0] / rbar
@@ -115,7 +106,7 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
             for a in range(dim * dim):
                 C[a] = affine[p, a]
         elif mode & MASS_MOMENTUM and affine_kind == AFFINE_APIC:
-            apic_c(idx[p], w[p], affine[p], x[p], lo, h, gstart, gsize, C)
+            apic_c(idx[p], w[p], affine[p], x[p], nodes, C, r, Dscratch)
         for a in range(dim):
             ba[a] = gravity[a] + (body[p, a] if has_body else 0.0)
         for k in range(nn):
@@ -129,7 +120,7 @@ def p2g(idx, w, gw, mass, vecs, affine, affine_kind, x, lo, h, gstart, gsize, vo
                 for c in range(nvec * dim):
                     out[i, 1 + c] += wk * mp * vecs[p, c]
                 if affine_kind == AFFINE_GIVEN or affine_kind == AFFINE_APIC:
-                    node_offset(i, x[p], lo, h, gstart, gsize, dim, r)
+                    node_offset(i, x[p], nodes, dim, r)
                     for a in range(dim):
                         s = 0.0
                         for b in range(dim):
@@ -213,7 +204,7 @@ def g2p_blend(idx, w, gw, grid, dt, flip, x, v, L):
 
 
 @nb.njit(cache=True)
-def apic_b(idx, w, grid, x, lo, h, gstart, gsize, B):
+def apic_b(idx, w, grid, x, nodes, B):
     """APIC G2P: B_p = sum_i w_ip v_i (x_i - x_p)^T at the transfer's positions (seed eq. 52;
     Jiang et al. 2015), with v_i = grid[i, :dim]."""
     n, nn = w.shape
@@ -224,21 +215,22 @@ def apic_b(idx, w, grid, x, lo, h, gstart, gsize, B):
             B[p, a] = 0.0
         for k in range(nn):
             i = idx[p, k]
-            node_offset(i, x[p], lo, h, gstart, gsize, dim, r)
+            node_offset(i, x[p], nodes, dim, r)
             for a in range(dim):
                 for b in range(dim):
                     B[p, a * dim + b] += w[p, k] * grid[i, a] * r[b]
 
 
 @nb.njit(cache=True)
-def apic_c(idx, w, B, x, lo, h, gstart, gsize, C):
-    """C = B D^-1 for one particle, D = sum_i w_ip r r^T at its current position."""
+def apic_c(idx, w, B, x, nodes, C, r, D):
+    """C = B D^-1 for one particle, D = sum_i w_ip r r^T at its current position; ``r``
+    (dim) and ``D`` (dim^2) are the caller's scratch (no allocation per particle)."""
     nn = w.shape[0]
     dim = x.shape[0]
-    r = np.empty(dim)
-    D = np.zeros(dim * dim)
+    for a in range(dim * dim):
+        D[a] = 0.0
     for k in range(nn):
-        node_offset(idx[k], x, lo, h, gstart, gsize, dim, r)
+        node_offset(idx[k], x, nodes, dim, r)
         for a in range(dim):
             for b in range(dim):
                 D[a * dim + b] += w[k] * r[a] * r[b]

@@ -126,7 +126,7 @@ def test_3d_output_is_read_by_meshio_as_hexahedra():
     (["-mpm_shape", "cpdi2"], "option -mpm_shape: value 'cpdi2' is not allowed with -mpm_dim 3;"
      " shapes in 3D: bspline2|bspline3|linear|ugimp"),
     (["-mpm_material", "tresca"], "option -mpm_material: value 'tresca' is not allowed with "
-     "-mpm_dim 3; materials in 3D: linear_elastic|neo_hookean"),
+     "-mpm_dim 3; materials in 3D: linear_elastic|mohr_coulomb|neo_hookean"),
     (["-mpm_antilocking", "cell"], "option -mpm_antilocking: value 'cell' is not allowed with "
      "-mpm_dim 3; 3D supports none"),
     (["-mpm_bc_zmin", "friction:0.3"], "option -mpm_bc_zmin: value 'friction:0.3' is not "

@@ -649,7 +649,7 @@ class ExplicitStepper:
         """B_p from the new grid velocity at the old positions (before x is moved)."""
         g = sim.grid
         with sim.particles.access("B") as B:
-            transfer.apic_b(cache.idx, cache.w, loc, x, g.lo, g.h, g.ghost_start, g.ghost_size, B)
+            transfer.apic_b(cache.idx, cache.w, loc, x, g.local_nodes, B)
 
     def _xpic(self, sim, cache, loc, dt):
         """XPIC(m): V* = sum_{k=1..m} (-1)^{k+1} C(m,k) A^{k-1} v^L with A = M^-1 S M_p S^T."""
