@@ -26,7 +26,7 @@ from petscmpm.steppers.frames import evaluate_shapes
 
 BASE = read_opts_file("mms_vibration_3d.opts")
 BASE.pop("mpm_monitor", None)
-SHAPES_3D = ("linear", "ugimp", "bspline2", "bspline3")
+SHAPES_3D = ("linear", "ugimp", "bspline2", "bspline3", "cpdi1")
 
 
 def test_vibration_3d_small_amplitude_displacement_rate_at_least_1_8():
@@ -124,7 +124,7 @@ def test_3d_output_is_read_by_meshio_as_hexahedra():
 
 @pytest.mark.parametrize("extra,expect", [
     (["-mpm_shape", "cpdi2"], "option -mpm_shape: value 'cpdi2' is not allowed with -mpm_dim 3;"
-     " shapes in 3D: bspline2|bspline3|linear|ugimp"),
+     " shapes in 3D: bspline2|bspline3|cpdi1|linear|ugimp"),
     (["-mpm_material", "tresca"], "option -mpm_material: value 'tresca' is not allowed with "
      "-mpm_dim 3; materials in 3D: linear_elastic|mohr_coulomb|neo_hookean"),
     (["-mpm_antilocking", "cell"], "option -mpm_antilocking: value 'cell' is not allowed with "

@@ -10,6 +10,12 @@ cells).  Weights and gradients come from the linear hats N_i at the 2^dim corner
     2D:  grad S_ip = {[N_i(x1) - N_i(x3)] a + [N_i(x2) - N_i(x4)] b},  V = 4 |r1 x r2|,
          a = (r1y - r2y, r2x - r1x)/V,  b = (r1y + r2y, -r1x - r2x)/V,
 with corners x1 = x_p - r1 - r2, x2 = x_p + r1 - r2, x3 = x_p + r1 + r2, x4 = x_p - r1 + r2.
+    3D (parallelepipeds, 8 corners x_c = x_p + s1 r1 + s2 r2 + s3 r3, s_k = -/+1):
+         grad S_ip = sum_c N_i(x_c) g_c,  g_c = sum_k s_k (r_k+1 x r_k+2) / V,
+         V = 8 r1 . (r2 x r3)
+(the divergence theorem on the domain with N bilinear on each face: each corner carries a
+quarter of the area vectors 4 r_k+1 x r_k+2 of its three faces; sum_c g_c = 0 and
+sum_c x_c (x) g_c = I, so constants and linear fields are reproduced).
 The cache holds one entry per (corner, node): node ids repeat and P2G/G2P simply add them.
 A corner outside the grid uses the hats of the nearest cell (linear extension); corners may
 lie up to ``-mpm_cpdi_reach`` cells from the particle's cell (ghost width reach + 1).
@@ -59,6 +65,71 @@ def _corner_entries_2d(cx, cy, weight, gx, gy, lo, h, ncell, gstart, gsize, idx,
             gw[k, 1] = N * gy
             k += 1
     return k, bxc, byc
+
+
+@nb.njit(cache=True, inline="always")
+def _corner_entries_3d(xc, weight, g, lo, h, ncell, gstart, gsize, idx, w, gw, k, pc):
+    """The 8 (corner, node) entries of one 3D corner ``xc`` (w = weight N_i(x_c), grad =
+    N_i(x_c) g); returns the next entry index and the corner's largest cell distance from
+    the particle's cell ``pc``."""
+    b0, f0 = _cell(xc[0], lo[0], h, ncell[0])
+    b1, f1 = _cell(xc[1], lo[1], h, ncell[1])
+    b2, f2 = _cell(xc[2], lo[2], h, ncell[2])
+    far = max(abs(b0 - pc[0]), abs(b1 - pc[1]), abs(b2 - pc[2]))
+    for kc in range(2):
+        nz = (1.0 - f2) if kc == 0 else f2
+        for jb in range(2):
+            ny = (1.0 - f1) if jb == 0 else f1
+            for ia in range(2):
+                N = ((1.0 - f0) if ia == 0 else f0) * ny * nz
+                idx[k] = (b0 + ia - gstart[0]) + gsize[0] * (
+                    (b1 + jb - gstart[1]) + (b2 + kc - gstart[2]) * gsize[1])
+                w[k] = weight * N
+                gw[k, 0] = N * g[0]
+                gw[k, 1] = N * g[1]
+                gw[k, 2] = N * g[2]
+                k += 1
+    return k, far
+
+
+@nb.njit(cache=True)
+def cpdi1_evaluate_3d(x, F, R0, lo, h, ncell, gstart, gsize, reach, idx, w, gw):
+    """``cpdi1_evaluate`` for parallelepiped domains (module doc, 3D)."""
+    n = x.shape[0]
+    bad = -1
+    r = np.empty((3, 3))  # r[k] = F r_k^0 (r_k^0 the columns of R0)
+    cr = np.empty((3, 3))  # cr[k] = r_k+1 x r_k+2
+    xc = np.empty(3)
+    g = np.empty(3)
+    pc = np.empty(3, dtype=np.int64)
+    for p in range(n):
+        for k in range(3):
+            for a in range(3):
+                s = 0.0
+                for b in range(3):
+                    s += F[p, 3 * a + b] * R0[p, 3 * b + k]
+                r[k, a] = s
+        for k in range(3):
+            u, v = r[(k + 1) % 3], r[(k + 2) % 3]
+            cr[k, 0] = u[1] * v[2] - u[2] * v[1]
+            cr[k, 1] = u[2] * v[0] - u[0] * v[2]
+            cr[k, 2] = u[0] * v[1] - u[1] * v[0]
+        V = 8.0 * (r[0, 0] * cr[0, 0] + r[0, 1] * cr[0, 1] + r[0, 2] * cr[0, 2])
+        for a in range(3):
+            pc[a], _ = _cell(x[p, a], lo[a], h, ncell[a])
+        k = 0
+        for c in range(8):
+            s0 = 1.0 if c & 1 else -1.0
+            s1 = 1.0 if c & 2 else -1.0
+            s2 = 1.0 if c & 4 else -1.0
+            for a in range(3):
+                xc[a] = x[p, a] + s0 * r[0, a] + s1 * r[1, a] + s2 * r[2, a]
+                g[a] = (s0 * cr[0, a] + s1 * cr[1, a] + s2 * cr[2, a]) / V
+            k, far = _corner_entries_3d(xc, 0.125, g, lo, h, ncell, gstart, gsize, idx[p],
+                                        w[p], gw[p], k, pc)
+            if far > reach and bad < 0:
+                bad = p
+    return bad
 
 
 @nb.njit(cache=True)
@@ -137,6 +208,7 @@ def cpdi1_corners(x, F, R0, out):
 
 class CPDI1Shape:
     name = "cpdi1"
+    dims = (1, 2, 3)  # -mpm_dim values (petscmpm.dimensions); CPDI2 is 2D
 
     def __init__(self, reader, dim, ppc):
         reader.declare(*OPTIONS)
@@ -191,8 +263,9 @@ class CPDI1Shape:
                               "ghost layer); raise -mpm_cpdi_reach")
 
     def evaluate(self, grid, x, cache, particles=None):
+        kernel = cpdi1_evaluate_3d if self.dim == 3 else cpdi1_evaluate
         with particles.access("F", "domain0") as (F, R0):
-            bad = cpdi1_evaluate(x, F, R0, grid.lo, grid.h,
+            bad = kernel(x, F, R0, grid.lo, grid.h,
                                  np.asarray(grid.ncells, dtype=np.int64), grid.ghost_start,
                                  grid.ghost_size, self.reach, cache.idx, cache.w, cache.gw)
         self._check_reach(particles.flagged_id(bad))
@@ -272,6 +345,8 @@ def advect_corners(corners, lo, h, ncell, gstart, gsize, grid, col, scale):
 
 class CPDI2Shape(CPDI1Shape):
     """Quadrilateral domains whose four corners move with the grid velocity (2D only)."""
+
+    dims = (1, 2)
 
     name = "cpdi2"
     param = None  # no fused kernels (the corners move with the grid): the cache
