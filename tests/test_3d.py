@@ -330,3 +330,20 @@ def test_spectral_decomposition_of_symmetric_tensors():
         worst = max(worst, np.abs(np.sort(np.diag(A))[::-1] - ref).max() / scale,
                     np.abs(back - m).max() / scale, np.abs(V.T @ V - np.eye(3)).max())
     assert worst <= 1e-12 and closed <= 1e-7, (worst, closed)
+
+
+def test_3d_granular_collapse_runs_out_as_the_experiments_scaling():
+    # Claim (issue 21; Lube et al. 2004): the quarter-model collapse of a column of aspect
+    # a = 0.5 (options/collapse_3d.opts: c = 0, phi = 30 deg, psi = 0, rough base) comes to
+    # rest (kinetic energy < 2 % of the initial potential energy at 1 s) with a deposit of
+    # run-out ratio (r_inf - r0)/r0 within 35 % of the experiments' 1.24 a = 0.62 (radius
+    # of 99 % of the mass).  Measured at h = r0/5: 0.787 (+27 %), and 0.789 at h = r0/10:
+    # the excess is the model's, not the mesh's (phi = 35 deg gives 0.662, +7 %;
+    # docs/three_d.md has the study).
+    opts = read_opts_file("collapse_3d.opts")
+    opts.pop("mpm_monitor", None)
+    s = run_case({**opts, "mpm_h": 0.02, "mpm_final_time": 1.0}).summary["collapse"]
+    PETSc.Sys.Print(f"\ncollapse a = 0.5: {s}")
+    assert all_true(abs(s["runout_ratio_experiment"] - 0.62) < 1e-12
+                    and abs(s["runout_ratio_99"] / 0.62 - 1.0) < 0.35
+                    and s["kinetic_over_potential"] < 0.02), s
