@@ -125,8 +125,10 @@ def test_3d_output_is_read_by_meshio_as_hexahedra():
 @pytest.mark.parametrize("extra,expect", [
     (["-mpm_shape", "cpdi2"], "option -mpm_shape: value 'cpdi2' is not allowed with -mpm_dim 3;"
      " shapes in 3D: bspline2|bspline3|cpdi1|linear|ugimp"),
-    (["-mpm_material", "tresca"], "option -mpm_material: value 'tresca' is not allowed with "
-     "-mpm_dim 3; materials in 3D: linear_elastic|mohr_coulomb|neo_hookean"),
+    (["-mpm_material", "mohr_coulomb", "-mpm_stepper", "implicit"], "option -mpm_stepper: "
+     "value 'implicit' is not allowed with -mpm_material mohr_coulomb in 3D"),
+    (["-mpm_implicit_frame", "total", "-mpm_stepper", "implicit"], "option "
+     "-mpm_implicit_frame: value 'total' is not allowed with -mpm_dim 3; 3D supports updated"),
     (["-mpm_antilocking", "cell"], "option -mpm_antilocking: value 'cell' is not allowed with "
      "-mpm_dim 3; 3D supports none"),
     (["-mpm_bc_zmin", "friction:0.3"], "option -mpm_bc_zmin: value 'friction:0.3' is not "
@@ -347,3 +349,58 @@ def test_3d_granular_collapse_runs_out_as_the_experiments_scaling():
     assert all_true(abs(s["runout_ratio_experiment"] - 0.62) < 1e-12
                     and abs(s["runout_ratio_99"] / 0.62 - 1.0) < 0.35
                     and s["kinetic_over_potential"] < 0.02), s
+
+
+def test_3d_balancing_changes_nothing_but_who_computes():
+    # Claim (issue 21): the 3D collapse balanced every 10 steps (tolerance 1.05) ends with
+    # the particle fields of the unbalanced run to round-off (1e-12, as in 2D), the rank
+    # layout chosen among the 3D factorisations (the quarter column sits at x = y = 0: the
+    # even z split leaves the upper rank nearly empty), and every rebalance leaves the
+    # largest rank within 1.25 of the mean (one axis split: within one cell slab).
+    opts = read_opts_file("collapse_3d.opts")
+    opts.pop("mpm_monitor", None)
+    opts.update({"mpm_h": 0.02, "mpm_final_time": 0.05})
+    names = ["x", "v", "stress", "F"]
+    plain = run_case(opts)
+    ref = plain.gather_fields(names)
+    bal = run_case({**opts, "mpm_balance_interval": "10", "mpm_balance_tolerance": "1.05"})
+    got = bal.gather_fields(names)
+    s = bal.summary["balance"]
+    after = [h["after"] for h in s["history"] if h["after"] is not None]
+    worst = 0.0
+    if COMM.rank == 0:
+        worst = max(float(np.abs(got[k] - ref[k]).max() / max(np.abs(ref[k]).max(), 1e-300))
+                    for k in names)
+    worst = COMM.bcast(worst)
+    PETSc.Sys.Print(f"\n3D balance: {s['rebalances']} rebalances, before "
+                    f"{s['history'][0]['imbalance']:.3f}, after {after}, difference {worst:.2e}, "
+                    f"layout {bal.grid.da.getProcSizes()}")
+    assert all_true(worst <= 1e-12 and bal.step_count == plain.step_count
+                    and (COMM.size == 1 or (s["rebalances"] >= 1 and max(after) <= 1.25)))
+
+
+def test_3d_tresca_is_the_plane_strain_principal_tresca_in_plane():
+    # Claim: the 3D Tresca update (principal surface, strain-rate and softening factors of
+    # s_u, tension cut-off on the mean stress) gives, under plane-strain velocity gradients,
+    # the 2D model's principal-surface stresses, sigma_zz, plastic strain and shear strain
+    # rate to round-off (1e-12 relative; the rate and softening effects on).
+    from petscmpm.materials.tresca import _update_principal, _update_principal_3d
+
+    rng = np.random.default_rng(5)
+    n, dt = 200, 1e-3
+    lame, _ = _mc_state(n)
+    prm = np.array([[2e3, 0.1, 1e-2, 1.0 / 3.0, 0.5]])  # s_u, beta, rate_ref, 1/S_t, xi95
+    F2, F3 = np.tile(np.eye(2).reshape(-1), (n, 1)), np.tile(np.eye(3).reshape(-1), (n, 1))
+    s2, szz, s3 = np.zeros((n, 4)), np.zeros((n, 1)), np.zeros((n, 9))
+    x2, x3, r2, r3 = (np.zeros((n, 1)) for _ in range(4))
+    for _ in range(200):
+        L2 = rng.normal(size=(n, 4)) * 2.0
+        L3 = np.zeros((n, 9))
+        L3[:, [0, 1, 3, 4]] = L2
+        _update_principal(L2, dt, lame, prm, True, F2, s2, szz, x2, r2, 5e3, np.zeros((0, 1)))
+        _update_principal_3d(L3, dt, lame, prm, True, F3, s3, x3, r3, 5e3)
+    scale = np.abs(s2).max()
+    worst = max(np.abs(s3[:, [0, 1, 3, 4]] - s2).max() / scale,
+                np.abs(s3[:, 8] - szz[:, 0]).max() / scale, np.abs(x3 - x2).max(),
+                np.abs(r3 - r2).max() / np.abs(r2).max())
+    assert worst <= 1e-12 and x2.max() > 0, worst

@@ -301,69 +301,81 @@ def _update(L, dt, lame, prm, F, stress, szz, xi):
         xi[p, 0] += dxi
 
 
+@nb.njit(cache=True, inline="always")
+def jaumann_trial_3d(L, p, dt, lam, G, stress, dvol, out):
+    """out (9) = sigma_p + dt (lam tr D' I + 2 G D' + W sigma - sigma W), the Jaumann-rate
+    elastic trial of a 3D stress, D' = D + (dvol / 3) I (a closing tension gap's rate),
+    W = (L - L^T) / 2; made exactly symmetric."""
+    div = L[p, 0] + L[p, 4] + L[p, 8] + dvol
+    for a in range(3):
+        for b in range(3):
+            d_ab = 0.5 * (L[p, 3 * a + b] + L[p, 3 * b + a]) + (dvol / 3.0 if a == b else 0.0)
+            spin = 0.0  # (W sigma - sigma W)_ab
+            for k in range(3):
+                spin += 0.5 * (L[p, 3 * a + k] - L[p, 3 * k + a]) * stress[p, 3 * k + b] \
+                    - stress[p, 3 * a + k] * 0.5 * (L[p, 3 * k + b] - L[p, 3 * b + k])
+            out[3 * a + b] = stress[p, 3 * a + b] + dt * (
+                2.0 * G * d_ab + (lam * div if a == b else 0.0) + spin)
+    for a in range(3):
+        for b in range(a + 1, 3):
+            m = 0.5 * (out[3 * a + b] + out[3 * b + a])
+            out[3 * a + b] = m
+            out[3 * b + a] = m
+
+
+@nb.njit(cache=True)
+def principal_return_3d(trial, lam, mu, c, sphi, cphi, spsi, T, stress, p, A, V):
+    """The principal return of a 3D trial stress (9) into row p of ``stress``; returns the
+    plastic shear strain increment.  The yield check takes the closed-form principal
+    stresses (materials.spectral); only a point at or beyond the surface finds its
+    eigenvectors (Jacobi) and gets sigma = sum_i sigma'_i n_i n_i^T (isotropy: the trial's
+    axes).  ``A``, ``V`` (3, 3) scratch."""
+    e0, _, e2 = eigenvalues(trial[0], trial[4], trial[8], trial[1], trial[2], trial[5])
+    f = (e0 - e2) + (e0 + e2) * sphi - 2.0 * c * cphi
+    # clearly elastic by the closed form (its eigenvalues err by up to ~1e-8 of the stress
+    # near a double root, Smith's acos): the rest go the exact Jacobi way, whose return
+    # decides elastic or plastic itself
+    margin = 1e-7 * (abs(e0) + abs(e2) + 2.0 * c * cphi + 1e-300)
+    if e0 <= T - margin and f <= -margin:
+        for a in range(9):
+            stress[p, a] = trial[a]
+        return 0.0
+    for a in range(3):
+        for b in range(3):
+            A[a, b] = trial[3 * a + b]
+    jacobi(A, V)
+    s = np.array([A[0, 0], A[1, 1], A[2, 2]])
+    order = np.argsort(-s)
+    sout = np.empty(3)
+    Ds = np.empty((3, 3))
+    _, dxi = principal_return(s[order], lam, mu, c, sphi, cphi, spsi, T, sout, Ds)
+    for a in range(3):
+        for b in range(3):
+            v = 0.0
+            for i in range(3):
+                k = order[i]
+                v += sout[i] * V[a, k] * V[b, k]
+            stress[p, 3 * a + b] = v
+    return dxi
+
+
 @nb.njit(cache=True)
 def _update_3d(L, dt, lame, prm, F, stress, xi):
-    """Explicit 3D: F, the Jaumann-rate elastic trial stress sigma + dt (C : D + W sigma -
-    sigma W) and the principal return, in place.  The yield check takes the closed-form
-    principal stresses (materials.spectral); only a point at or beyond the surface finds its
-    eigenvectors (Jacobi) and gets sigma = sum_i sigma'_i n_i n_i^T (isotropy: the trial's
-    axes)."""
+    """Explicit 3D: F, the Jaumann-rate elastic trial stress and the principal return, in
+    place."""
     Fn = np.empty(9)
     A = np.empty((3, 3))
     V = np.empty((3, 3))
-    s = np.empty(3)
-    sout = np.empty(3)
-    Ds = np.empty((3, 3))
-    tr_ = np.empty(9)
+    trial = np.empty(9)
     for p in range(stress.shape[0]):
         update_f_row(L, dt, F, p, 3, Fn)
         q = row(lame, p)
         lam, mu = lame[q, 0], lame[q, 1]
         q = row(prm, p)
-        div = L[p, 0] + L[p, 4] + L[p, 8]
-        for a in range(3):
-            for b in range(3):
-                d_ab = 0.5 * (L[p, 3 * a + b] + L[p, 3 * b + a])
-                spin = 0.0  # (W sigma - sigma W)_ab, W = (L - L^T) / 2
-                for k in range(3):
-                    spin += 0.5 * (L[p, 3 * a + k] - L[p, 3 * k + a]) * stress[p, 3 * k + b] \
-                        - stress[p, 3 * a + k] * 0.5 * (L[p, 3 * k + b] - L[p, 3 * b + k])
-                tr_[3 * a + b] = stress[p, 3 * a + b] + dt * (
-                    2.0 * mu * d_ab + (lam * div if a == b else 0.0) + spin)
-        for a in range(3):  # symmetric to round-off: keep it exactly symmetric
-            for b in range(a + 1, 3):
-                m = 0.5 * (tr_[3 * a + b] + tr_[3 * b + a])
-                tr_[3 * a + b] = m
-                tr_[3 * b + a] = m
+        jaumann_trial_3d(L, p, dt, lam, mu, stress, 0.0, trial)
         c_, sp, cp = strength(prm, q, xi[p, 0])  # softening lagged: the step's start
-        T = prm[q, 4]
-        e0, _, e2 = eigenvalues(tr_[0], tr_[4], tr_[8], tr_[1], tr_[2], tr_[5])
-        f = (e0 - e2) + (e0 + e2) * sp - 2.0 * c_ * cp
-        # clearly elastic by the closed form (its eigenvalues err by up to ~1e-8 of the
-        # stress near a double root, Smith's acos): the rest go the exact Jacobi way,
-        # whose return decides elastic or plastic itself
-        margin = 1e-7 * (abs(e0) + abs(e2) + 2.0 * c_ * cp + 1e-300)
-        if e0 <= T - margin and f <= -margin:
-            for a in range(9):
-                stress[p, a] = tr_[a]
-            continue
-        for a in range(3):
-            for b in range(3):
-                A[a, b] = tr_[3 * a + b]
-        jacobi(A, V)
-        for i in range(3):
-            s[i] = A[i, i]
-        order = np.argsort(-s)
-        ss = s[order]
-        _, dxi = principal_return(ss, lam, mu, c_, sp, cp, prm[q, 3], T, sout, Ds)
-        for a in range(3):
-            for b in range(3):
-                v = 0.0
-                for i in range(3):
-                    k = order[i]
-                    v += sout[i] * V[a, k] * V[b, k]
-                stress[p, 3 * a + b] = v
-        xi[p, 0] += dxi
+        xi[p, 0] += principal_return_3d(trial, lam, mu, c_, sp, cp, prm[q, 3], prm[q, 4],
+                                        stress, p, A, V)
 
 
 @nb.njit(inline="always")

@@ -34,7 +34,13 @@ import numpy as np
 
 from petscmpm.errors import UserError
 from petscmpm.materials.base import row
-from petscmpm.materials.mohr_coulomb import mc_return, return_tangent, small_strain_trial
+from petscmpm.materials.mohr_coulomb import (
+    jaumann_trial_3d,
+    mc_return,
+    principal_return_3d,
+    return_tangent,
+    small_strain_trial,
+)
 from petscmpm.materials.plane_plastic import PlanePlastic
 from petscmpm.options import Option
 from petscmpm.particles import REAL
@@ -256,12 +262,46 @@ def _update_principal(L, dt, lame, prm, rate_modulus, F, stress, szz, xi, rate, 
             gap[p, 0] += d / (lam + 2.0 * G / 3.0)
 
 
+@nb.njit(cache=True)
+def _update_principal_3d(L, dt, lame, prm, rate_modulus, F, stress, xi, rate, tension):
+    """``_update_principal`` in 3D: the deviatoric rate of the full D (eq. 66), the strain-
+    rate and softening factors of s_u, the Jaumann trial and the Mohr-Coulomb principal
+    return with phi = psi = 0 (mohr_coulomb.principal_return_3d), then the cut-off on the
+    mean stress."""
+    Fn = np.empty(9)
+    A = np.empty((3, 3))
+    V = np.empty((3, 3))
+    trial = np.empty(9)
+    for p in range(stress.shape[0]):
+        lam, mu, su_ref, beta, rate_ref, inv_st, xi95 = _parameters(lame, prm, p)
+        update_f_row(L, dt, F, p, 3, Fn)
+        m = (L[p, 0] + L[p, 4] + L[p, 8]) / 3.0
+        e2 = 0.0  # e : e of the deviatoric rate
+        for a in range(3):
+            for b in range(3):
+                e = 0.5 * (L[p, 3 * a + b] + L[p, 3 * b + a]) - (m if a == b else 0.0)
+                e2 += e * e
+        gdot = math.sqrt(2.0 * e2)
+        rate[p, 0] = gdot
+        r = (gdot / rate_ref) ** beta if gdot > rate_ref else 1.0  # eq. 64-65
+        G = mu * r if rate_modulus else mu
+        jaumann_trial_3d(L, p, dt, lam, G, stress, 0.0, trial)
+        su = su_ref * r * _softening(xi[p, 0], inv_st, xi95)[0]
+        xi[p, 0] += principal_return_3d(trial, lam, G, su, 0.0, 1.0, 0.0, np.inf, stress, p,
+                                        A, V)
+        mean = (stress[p, 0] + stress[p, 4] + stress[p, 8]) / 3.0
+        if mean > tension:  # the cut-off on the mean stress (``_cut_tension``)
+            for a in (0, 4, 8):
+                stress[p, a] -= mean - tension
+
+
 # per-particle parameter rows of the kernels (-body_NAME_profile_<name>)
 PARAMS = ("tresca_su", "tresca_beta", "tresca_rate_ref", "tresca_sensitivity", "tresca_xi95")
 
 
 class Tresca(PlanePlastic):
     name = "tresca"
+    dims = (2, 3)  # plane strain, and 3D explicit on the principal surface
     axisymmetric_capable = True
     params_field = "tresca_params"
     profile_parameters = ("E", "nu", "density", "tresca_su", "tresca_water_content",
@@ -270,9 +310,13 @@ class Tresca(PlanePlastic):
 
     def __init__(self, reader, dim, given=None):
         super().__init__(reader, dim, given)
-        if dim != 2:
+        if dim not in self.dims:
             raise UserError("option -mpm_material: value 'tresca' is not allowed with "
-                            f"-mpm_dim {dim}; the Tresca model is plane strain (2D)")
+                            f"-mpm_dim {dim}; the Tresca model is 2D or 3D")
+        if dim == 3 and reader.database.getString("mpm_stepper", "explicit") == "implicit":
+            raise UserError("option -mpm_stepper: value 'implicit' is not allowed with "
+                            "-mpm_material tresca in 3D (no 3D consistent tangent yet); use "
+                            "explicit or genalpha")
         reader.declare(*OPTIONS)
         self._get = get = reader.get  # a profile may need an option read lazily here
         self.water_content = get("mpm_tresca_water_content")
@@ -291,7 +335,14 @@ class Tresca(PlanePlastic):
         self.tension = get("mpm_tresca_tension")
         # the gap needs a cut-off to open it (else the option is left unread: an error)
         self.gap = self.tension != float("inf") and get("mpm_tresca_tension_gap")
-        self.principal = get("mpm_tresca_surface") == "principal"
+        if dim == 3 and self.gap:
+            raise UserError("option -mpm_tresca_tension_gap: value true is not allowed with "
+                            "-mpm_dim 3 (the gap's dilation is plane); leave it unset")
+        if dim == 3 and reader.is_set("mpm_tresca_surface") \
+                and get("mpm_tresca_surface") != "principal":
+            raise UserError("option -mpm_tresca_surface: value 'plane' is not allowed with "
+                            "-mpm_dim 3; 3D uses the principal surface")
+        self.principal = dim == 3 or get("mpm_tresca_surface") == "principal"
         self.band_factor = 1.0  # t/h on a coarser grid (adopt_grid)
         self.beta_max = self.beta
 
@@ -353,6 +404,13 @@ class Tresca(PlanePlastic):
 
     def update(self, particles, L, dt):
         if L is None:
+            return
+        if self.dim == 3:
+            with particles.access("F", "stress", "plastic_shear_strain",
+                                  "shear_strain_rate") as (F, s, xi, rate), \
+                    self.lame(particles) as lame, self.parameters(particles) as prm:
+                _update_principal_3d(L, dt, lame, prm, self.rate_modulus, F, s, xi, rate,
+                                     self.tension)
             return
         names = ["F", "stress", "stress_zz", "plastic_shear_strain", "shear_strain_rate"]
         with particles.access(*names, *(["tension_gap"] if self.gap else [])) as views, \
