@@ -18,16 +18,22 @@ from petscmpm.materials.base import ElasticBase, _constant, row
 from petscmpm.particles import REAL
 
 
+@nb.njit(cache=True, inline="always")
+def young_poisson(lame, p):
+    """(E, nu) of particle p's Lame row: E = mu (3 lambda + 2 mu) / (lambda + mu),
+    nu = lambda / (2 (lambda + mu))."""
+    q = row(lame, p)
+    lam, mu = lame[q, 0], lame[q, 1]
+    return mu * (3.0 * lam + 2.0 * mu) / (lam + mu), lam / (2.0 * (lam + mu))
+
+
 @nb.njit(cache=True)
 def elastic_energy(vol0, stress, szz, lame):
     """Elastic energy sum_p V_p^0 ((1 + nu) sigma:sigma - nu (tr sigma)^2) / (2 E), 3D, with
     E = mu (3 lambda + 2 mu) / (lambda + mu), nu = lambda / (2 (lambda + mu))."""
     e = 0.0
     for p in range(stress.shape[0]):
-        q = row(lame, p)
-        lam, mu = lame[q, 0], lame[q, 1]
-        E = mu * (3.0 * lam + 2.0 * mu) / (lam + mu)
-        nu = lam / (2.0 * (lam + mu))
+        E, nu = young_poisson(lame, p)
         sx, sxy, sy, sz = stress[p, 0], stress[p, 1], stress[p, 3], szz[p, 0]
         ss = sx * sx + sy * sy + sz * sz + 2.0 * sxy * sxy
         t = sx + sy + sz
@@ -40,10 +46,7 @@ def elastic_energy_3d(vol0, stress, lame):
     """``elastic_energy`` of a full 3D stress (n, 9)."""
     e = 0.0
     for p in range(stress.shape[0]):
-        q = row(lame, p)
-        lam, mu = lame[q, 0], lame[q, 1]
-        E = mu * (3.0 * lam + 2.0 * mu) / (lam + mu)
-        nu = lam / (2.0 * (lam + mu))
+        E, nu = young_poisson(lame, p)
         ss = 0.0
         for a in range(9):
             ss += stress[p, a] * stress[p, a]
