@@ -112,7 +112,7 @@ def read_bodies(reader, dim, names_text, lo, hi, rigid=None):
         seed_mode = reader.get(pre + "seed")
         if seed_mode == "elements" and not isinstance(region, geometry.MeshRegion):
             raise UserError(f"option -{pre}seed: value 'elements' is not allowed with "
-                            f"-{pre}geometry {spec}; seeding on elements needs mesh:FILE")
+                            f"-{pre}geometry {spec}; seeding on elements needs a 2D mesh:FILE")
         velocity = reader.get(pre + "velocity")
         if velocity and len(velocity) != dim:
             raise UserError(f"option -{pre}velocity: value {','.join(map(str, velocity))!r} "

@@ -5,7 +5,8 @@ regions.
     box:x0,y0,z0,x1,y1,z1        (3D)
     polygon:x1,y1,x2,y2,...      closed, simple (no self-intersection), at least 3 vertices
     disk:cx,cy,r                 annulus:cx,cy,r0,r1
-    mesh:FILE                    the 2D cells (triangles, quads) of any file meshio reads
+    mesh:FILE                    the 2D cells (triangles, quads) of any file meshio reads;
+                                 in 3D its tetrahedra and hexahedra (petscmpm.solid_mesh)
     cylinder:cx,cy,z0,z1,r       (3D) the upright cylinder of radius r about (cx, cy)
     sphere:cx,cy,cz,r            (3D)
 
@@ -26,7 +27,7 @@ import numpy as np
 from petscmpm.errors import UserError
 
 KINDS = ("box", "polygon", "disk", "annulus", "mesh", "cylinder", "sphere")
-KINDS_3D = ("box", "cylinder", "sphere")
+KINDS_3D = ("box", "cylinder", "sphere", "mesh")
 REL_TOL = 1e-12  # boundary tolerance relative to the region's diameter (see module doc)
 
 
@@ -55,10 +56,10 @@ def parse(spec, dim, option, base_dir=""):
     if kind in ("cylinder", "sphere") and dim != 3:
         raise _bad(option, spec, f"a {kind} needs -mpm_dim 3")
     if kind == "mesh":
-        if dim != 2:
-            raise _bad(option, spec, "a mesh region needs -mpm_dim 2")
+        if dim == 1:
+            raise _bad(option, spec, "a mesh region needs -mpm_dim 2 or 3")
         path = rest if os.path.isabs(rest) or not base_dir else os.path.join(base_dir, rest)
-        return MeshRegion.read(path, option, spec)
+        return MeshRegion.read(path, option, spec, dim)
     v = _numbers(option, spec, rest)
     if kind == "box":
         if v.size != 2 * dim:
@@ -243,7 +244,9 @@ class MeshRegion(Region):
         self._buckets = _Buckets(self.points, self.cells, self.lo, self.hi)
 
     @classmethod
-    def read(cls, path, option, spec):
+    def read(cls, path, option, spec, dim=2):
+        """The region of mesh file ``path``: its 2D cells, or in 3D its tetrahedra and
+        hexahedra (petscmpm.solid_mesh)."""
         if not os.path.isfile(path):
             raise _bad(option, spec, f"mesh file {path!r} does not exist")
         import contextlib
@@ -259,6 +262,18 @@ class MeshRegion(Region):
             text = (str(exc) if not isinstance(exc, SystemExit) else "") or said.getvalue()
             first = (text.strip().splitlines() or [type(exc).__name__])[0]
             raise _bad(option, spec, f"meshio cannot read {path!r}: {first}") from None
+        if dim == 3:
+            from petscmpm.solid_mesh import SolidMeshRegion
+
+            tets = SolidMeshRegion.cells_of(mesh)
+            if tets is None:
+                kinds = ",".join(sorted({b.type for b in mesh.cells})) or "none"
+                raise _bad(option, spec, f"mesh file {path!r} has no 3D cells (tetrahedra or "
+                           f"hexahedra); its cells: {kinds}")
+            try:
+                return SolidMeshRegion(np.asarray(mesh.points, dtype=float), tets, path)
+            except ValueError as err:
+                raise _bad(option, spec, f"mesh file {path!r} has a {err}") from None
         tris, quads = [], []
         for block in mesh.cells:
             if block.type.startswith("triangle"):

@@ -404,3 +404,48 @@ def test_3d_tresca_is_the_plane_strain_principal_tresca_in_plane():
                 np.abs(s3[:, 8] - szz[:, 0]).max() / scale, np.abs(x3 - x2).max(),
                 np.abs(r3 - r2).max() / np.abs(r2).max())
     assert worst <= 1e-12 and x2.max() > 0, worst
+
+
+def _box_mesh(path, lo, hi, n, kind):
+    """A structured mesh of the box lo..hi, n cells a side: hexahedra, or each hexahedron
+    as five tetrahedra (another split than the reader's six)."""
+    import meshio
+
+    axes = [np.linspace(lo[d], hi[d], n + 1) for d in range(3)]
+    pts = np.stack(np.meshgrid(*axes[::-1], indexing="ij")[::-1], -1).reshape(-1, 3)
+    node = lambda i, j, k: i + (n + 1) * (j + (n + 1) * k)  # noqa: E731
+    hexes = np.array([[node(i, j, k), node(i + 1, j, k), node(i + 1, j + 1, k),
+                       node(i, j + 1, k), node(i, j, k + 1), node(i + 1, j, k + 1),
+                       node(i + 1, j + 1, k + 1), node(i, j + 1, k + 1)]
+                      for k in range(n) for j in range(n) for i in range(n)])
+    if kind == "hexahedron":
+        cells = [("hexahedron", hexes)]
+    else:
+        five = ((0, 1, 3, 4), (1, 2, 3, 6), (1, 4, 5, 6), (3, 4, 6, 7), (1, 3, 4, 6))
+        cells = [("tetra", np.concatenate([hexes[:, list(t)] for t in five]))]
+    meshio.write(path, meshio.Mesh(pts, cells))
+
+
+@pytest.mark.parametrize("kind", ["hexahedron", "tetra"])
+def test_3d_mesh_region_seeds_the_lattice_points_of_its_cells(kind):
+    # Claim: a body given as a 3D mesh (mesh:FILE, meshio; hexahedra or tetrahedra) seeds
+    # exactly the lattice points of the box it meshes (the same
+    # ids as the box:, on 2 ranks), and its volume is the box's.
+    d = COMM.bcast(tempfile.mkdtemp(prefix="petscmpm-mesh3d-") if COMM.rank == 0 else None)
+    path = os.path.join(d, f"box_{kind}.vtu")
+    if COMM.rank == 0:
+        _box_mesh(path, (0.1, 0.05, 0.0), (0.4, 0.3, 0.25), 3, kind)
+    COMM.Barrier()
+    base = {"mpm_case": "scene", "mpm_dim": 3, "scene_domain": "0,0,0,0.5,0.5,0.5",
+            "scene_bodies": "b", "body_b_material": "linear_elastic", "mpm_h": 0.05,
+            "mpm_ppc": 2, "mpm_shape": "linear", "mpm_stepper": "explicit"}
+    ids = []
+    for geom in ("box:0.1,0.05,0,0.4,0.3,0.25", f"mesh:{path}"):
+        sim = make_sim({**base, "body_b_geometry": geom})
+        f = sim.gather_fields(["x"])
+        ids.append(COMM.bcast(None if f is None else f["id"][:, 0]))
+    from petscmpm.geometry import parse
+
+    vol = parse(f"mesh:{path}", 3, "body_b_geometry").area()
+    assert all_true(np.array_equal(ids[0], ids[1]) and len(ids[0]) > 0
+                    and abs(vol - 0.3 * 0.25 * 0.25) < 1e-12), (len(ids[0]), len(ids[1]), vol)
