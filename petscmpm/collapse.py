@@ -70,13 +70,20 @@ class Collapse(Scene):
         top = (math.ceil(1.25 * self.H0 / h - 1e-9) + 1) * h
         own = {"scene_domain": f"0,0,0,{side!r},{side!r},{top!r}",
                f"body_{self.column}_geometry": f"cylinder:0,0,0,{self.H0!r},{self.r0!r}"}
-        for key, value in own.items():  # a rebuild or next stage finds its own values
+        placed = []  # set here for the scene to read, and taken out again after
+        for key, value in own.items():
             if db.hasName(key) and db.getString(key, "") != value:
                 raise UserError(f"option -{key}: value {db.getString(key, '')!r} is not "
                                 "allowed with -mpm_case collapse; the case sets it from "
                                 "-collapse_aspect, -collapse_radius and -collapse_margin")
-            db.setValue(key, value)
-        super().__init__(reader, dim)
+            if not db.hasName(key):
+                db.setValue(key, value)
+                placed.append(key)
+        try:
+            super().__init__(reader, dim)
+        finally:  # the process's options database is left as the user gave it
+            for key in placed:
+                db.delValue(key)
         self.potential = None
 
     def boundary_conditions(self):
