@@ -78,8 +78,8 @@ def _contains(X, points, tets, origin, inverse, lo, size, shape, tol, out):
     nbk = shape[0] * shape[1] * shape[2]
     bucket = np.full(n, -1, dtype=np.int64)
     count = np.zeros(nbk + 1, dtype=np.int64)
+    ijk = np.empty(3, dtype=np.int64)
     for p in range(n):
-        ijk = np.empty(3, dtype=np.int64)
         ok = True
         for d in range(3):
             c = int(np.floor((X[p, d] - lo[d]) / size[d]))

@@ -324,12 +324,13 @@ def jaumann_trial_3d(L, p, dt, lam, G, stress, dvol, out):
 
 
 @nb.njit(cache=True)
-def principal_return_3d(trial, lam, mu, c, sphi, cphi, spsi, T, stress, p, A, V):
+def principal_return_3d(trial, lam, mu, c, sphi, cphi, spsi, T, stress, p, A, V, s, sout,
+                        Ds):
     """The principal return of a 3D trial stress (9) into row p of ``stress``; returns the
     plastic shear strain increment.  The yield check takes the closed-form principal
     stresses (materials.spectral); only a point at or beyond the surface finds its
     eigenvectors (Jacobi) and gets sigma = sum_i sigma'_i n_i n_i^T (isotropy: the trial's
-    axes).  ``A``, ``V`` (3, 3) scratch."""
+    axes).  ``A``, ``V``, ``Ds`` (3, 3) and ``s``, ``sout`` (3) scratch."""
     e0, _, e2 = eigenvalues(trial[0], trial[4], trial[8], trial[1], trial[2], trial[5])
     f = (e0 - e2) + (e0 + e2) * sphi - 2.0 * c * cphi
     # clearly elastic by the closed form (its eigenvalues err by up to ~1e-8 of the stress
@@ -344,10 +345,9 @@ def principal_return_3d(trial, lam, mu, c, sphi, cphi, spsi, T, stress, p, A, V)
         for b in range(3):
             A[a, b] = trial[3 * a + b]
     jacobi(A, V)
-    s = np.array([A[0, 0], A[1, 1], A[2, 2]])
+    for i in range(3):
+        s[i] = A[i, i]
     order = np.argsort(-s)
-    sout = np.empty(3)
-    Ds = np.empty((3, 3))
     _, dxi = principal_return(s[order], lam, mu, c, sphi, cphi, spsi, T, sout, Ds)
     for a in range(3):
         for b in range(3):
@@ -363,10 +363,9 @@ def principal_return_3d(trial, lam, mu, c, sphi, cphi, spsi, T, stress, p, A, V)
 def _update_3d(L, dt, lame, prm, F, stress, xi):
     """Explicit 3D: F, the Jaumann-rate elastic trial stress and the principal return, in
     place."""
-    Fn = np.empty(9)
-    A = np.empty((3, 3))
-    V = np.empty((3, 3))
-    trial = np.empty(9)
+    Fn, trial = np.empty(9), np.empty(9)
+    A, V, Ds = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    s, sout = np.empty(3), np.empty(3)
     for p in range(stress.shape[0]):
         update_f_row(L, dt, F, p, 3, Fn)
         q = row(lame, p)
@@ -375,7 +374,7 @@ def _update_3d(L, dt, lame, prm, F, stress, xi):
         jaumann_trial_3d(L, p, dt, lam, mu, stress, 0.0, trial)
         c_, sp, cp = strength(prm, q, xi[p, 0])  # softening lagged: the step's start
         xi[p, 0] += principal_return_3d(trial, lam, mu, c_, sp, cp, prm[q, 3], prm[q, 4],
-                                        stress, p, A, V)
+                                        stress, p, A, V, s, sout, Ds)
 
 
 @nb.njit(inline="always")
@@ -435,14 +434,7 @@ class MohrCoulomb(PlanePlastic):
 
     def __init__(self, reader, dim, given=None):
         super().__init__(reader, dim, given)
-        if dim not in self.dims:
-            raise UserError("option -mpm_material: value 'mohr_coulomb' is not allowed with "
-                            f"-mpm_dim {dim}; the Mohr-Coulomb model is 2D or 3D")
-        stepper = reader.database.getString("mpm_stepper", "explicit")
-        if dim == 3 and stepper == "implicit":
-            raise UserError("option -mpm_stepper: value 'implicit' is not allowed with "
-                            "-mpm_material mohr_coulomb in 3D (no 3D consistent tangent "
-                            "yet); use explicit or genalpha")
+        self.check_dim(reader, dim)
         reader.declare(*OPTIONS)
         self.c = reader.get("mpm_mc_c")
         self.phi = reader.get("mpm_mc_phi")

@@ -14,15 +14,7 @@ import numba as nb
 
 from petscmpm.materials import implicit_kernels as ik
 from petscmpm.materials.base import ElasticBase, row
-from petscmpm.transfer import update_deformation_gradient
-
-
-@nb.njit(cache=True, inline="always")
-def det3(F, p):
-    """det F of particle p's 3 x 3 deformation gradient (row-major)."""
-    return (F[p, 0] * (F[p, 4] * F[p, 8] - F[p, 5] * F[p, 7])
-            - F[p, 1] * (F[p, 3] * F[p, 8] - F[p, 5] * F[p, 6])
-            + F[p, 2] * (F[p, 3] * F[p, 7] - F[p, 4] * F[p, 6]))
+from petscmpm.transfer import det, update_deformation_gradient
 
 
 @nb.njit(cache=True)
@@ -38,7 +30,7 @@ def _stress(F, lame, stress0, stress):
             J = F[p, 0]
             stress[p, 0] = (mu * (J * J - 1.0) + lam * math.log(J)) / J
         elif dim == 3:
-            J = det3(F, p)
+            J = det(F[p], 3)
             lnJ = math.log(J)
             for a in range(3):  # B = F F^T
                 for b in range(a, 3):
@@ -77,7 +69,7 @@ def _energy(vol0, F, lame):
         for a in range(dd):
             trc += F[p, a] * F[p, a]
         J = F[p, 0] if dim == 1 else F[p, 0] * F[p, 3] - F[p, 1] * F[p, 2] if dim == 2 \
-            else det3(F, p)
+            else det(F[p], 3)
         lnJ = math.log(J)
         e += vol0[p, 0] * (0.5 * mu * (trc - dim - 2.0 * lnJ) + 0.5 * lam * lnJ * lnJ)
     return e

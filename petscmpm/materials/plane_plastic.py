@@ -13,6 +13,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from petscmpm.errors import UserError
 from petscmpm.materials import implicit_kernels as ik
 from petscmpm.materials.base import ElasticBase, _constant, row
 from petscmpm.particles import REAL
@@ -65,6 +66,19 @@ class PlanePlastic(ElasticBase):
     small_strain = True  # the implicit internal force uses sigma itself (no P_Delta)
     params_field = ""
     elastic_parameters = {"E", "nu", "density"}
+
+    def check_dim(self, reader, dim):
+        """The dimensions of the model (a scene's body builds it without the -mpm_material
+        check of petscmpm.dimensions), and no implicit stepper in 3D (no 3D consistent
+        tangent yet)."""
+        if dim not in self.dims:
+            raise UserError(f"option -mpm_material: value '{self.name}' is not allowed with "
+                            f"-mpm_dim {dim}; the model runs in "
+                            + " or ".join(f"{d}D" for d in self.dims))
+        if dim == 3 and reader.database.getString("mpm_stepper", "explicit") == "implicit":
+            raise UserError("option -mpm_stepper: value 'implicit' is not allowed with "
+                            f"-mpm_material {self.name} in 3D (no 3D consistent tangent yet); "
+                            "use explicit or genalpha")
 
     def own_fields(self):
         # the out-of-plane stress of plane strain (3D carries it in the stress itself)

@@ -268,10 +268,9 @@ def _update_principal_3d(L, dt, lame, prm, rate_modulus, F, stress, xi, rate, te
     rate and softening factors of s_u, the Jaumann trial and the Mohr-Coulomb principal
     return with phi = psi = 0 (mohr_coulomb.principal_return_3d), then the cut-off on the
     mean stress."""
-    Fn = np.empty(9)
-    A = np.empty((3, 3))
-    V = np.empty((3, 3))
-    trial = np.empty(9)
+    Fn, trial = np.empty(9), np.empty(9)
+    A, V, Ds = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    s, sout = np.empty(3), np.empty(3)
     for p in range(stress.shape[0]):
         lam, mu, su_ref, beta, rate_ref, inv_st, xi95 = _parameters(lame, prm, p)
         update_f_row(L, dt, F, p, 3, Fn)
@@ -288,7 +287,7 @@ def _update_principal_3d(L, dt, lame, prm, rate_modulus, F, stress, xi, rate, te
         jaumann_trial_3d(L, p, dt, lam, G, stress, 0.0, trial)
         su = su_ref * r * _softening(xi[p, 0], inv_st, xi95)[0]
         xi[p, 0] += principal_return_3d(trial, lam, G, su, 0.0, 1.0, 0.0, np.inf, stress, p,
-                                        A, V)
+                                        A, V, s, sout, Ds)
         mean = (stress[p, 0] + stress[p, 4] + stress[p, 8]) / 3.0
         if mean > tension:  # the cut-off on the mean stress (``_cut_tension``)
             for a in (0, 4, 8):
@@ -310,13 +309,7 @@ class Tresca(PlanePlastic):
 
     def __init__(self, reader, dim, given=None):
         super().__init__(reader, dim, given)
-        if dim not in self.dims:
-            raise UserError("option -mpm_material: value 'tresca' is not allowed with "
-                            f"-mpm_dim {dim}; the Tresca model is 2D or 3D")
-        if dim == 3 and reader.database.getString("mpm_stepper", "explicit") == "implicit":
-            raise UserError("option -mpm_stepper: value 'implicit' is not allowed with "
-                            "-mpm_material tresca in 3D (no 3D consistent tangent yet); use "
-                            "explicit or genalpha")
+        self.check_dim(reader, dim)
         reader.declare(*OPTIONS)
         self._get = get = reader.get  # a profile may need an option read lazily here
         self.water_content = get("mpm_tresca_water_content")
