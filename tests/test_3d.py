@@ -125,8 +125,6 @@ def test_3d_output_is_read_by_meshio_as_hexahedra():
 @pytest.mark.parametrize("extra,expect", [
     (["-mpm_shape", "cpdi2"], "option -mpm_shape: value 'cpdi2' is not allowed with -mpm_dim 3;"
      " shapes in 3D: bspline2|bspline3|cpdi1|linear|ugimp"),
-    (["-mpm_material", "mohr_coulomb", "-mpm_stepper", "implicit"], "option -mpm_stepper: "
-     "value 'implicit' is not allowed with -mpm_material mohr_coulomb in 3D"),
     (["-mpm_implicit_frame", "total", "-mpm_stepper", "implicit"], "option "
      "-mpm_implicit_frame: value 'total' is not allowed with -mpm_dim 3; 3D supports updated"),
     (["-mpm_antilocking", "cell"], "option -mpm_antilocking: value 'cell' is not allowed with "
@@ -161,6 +159,18 @@ def _column_2d_and_slab(shape):
     return o2, o3
 
 
+def _twin_rows(s2, s3, f2, f3):
+    """Rows of the gathered 2D fields f2 holding the twins of the 3D slab's particles f3
+    (lattice ids: cell, then the ppc^dim sub-points), and whether every twin was found."""
+    k, nc = s3.ppc, s2.grid.ncells
+    id3 = f3["id"][:, 0]
+    cell, sub = id3 // k**3, id3 % k**3  # 3D lattice ids -> their 2D twins' ids
+    twin = ((cell % nc[0]) + ((cell // nc[0]) % nc[1]) * nc[0]) * k**2 + sub % k \
+        + ((sub // k) % k) * k
+    row = np.searchsorted(f2["id"][:, 0], twin)
+    return row, bool(np.array_equal(f2["id"][np.minimum(row, len(f2["id"]) - 1), 0], twin))
+
+
 @pytest.mark.parametrize("shape", ["ugimp", "bspline2"])
 def test_a_2d_scene_run_as_a_3d_slab_with_rollers_gives_the_2d_answer(shape):
     # Claim (issue 21): a 2D scene run as a 3D slab one cell thick with rollers on the z
@@ -173,13 +183,8 @@ def test_a_2d_scene_run_as_a_3d_slab_with_rollers_gives_the_2d_answer(shape):
     f2, f3 = s2.gather_fields(["x", "v", "stress"]), s3.gather_fields(["x", "v", "stress"])
     ok, worst = True, 0.0
     if COMM.rank == 0:
-        k, nc = s3.ppc, s2.grid.ncells
-        id3 = f3["id"][:, 0]
-        cell, sub = id3 // k**3, id3 % k**3  # 3D lattice ids -> their 2D twins' ids
-        twin = ((cell % nc[0]) + ((cell // nc[0]) % nc[1]) * nc[0]) * k**2 + sub % k \
-            + ((sub // k) % k) * k
-        row = np.searchsorted(f2["id"][:, 0], twin)
-        ok = s2.step_count == s3.step_count and np.array_equal(f2["id"][row, 0], twin)
+        row, same = _twin_rows(s2, s3, f2, f3)
+        ok = s2.step_count == s3.step_count and same
         for name, cols in (("x", [0, 1]), ("v", [0, 1]), ("stress", [0, 1, 3, 4])):
             scale = np.abs(f2[name]).max()
             worst = max(worst, np.abs(f3[name][:, cols] - f2[name][row]).max() / scale)
@@ -449,3 +454,130 @@ def test_3d_mesh_region_seeds_the_lattice_points_of_its_cells(kind):
     vol = parse(f"mesh:{path}", 3, "body_b_geometry").area()
     assert all_true(np.array_equal(ids[0], ids[1]) and len(ids[0]) > 0
                     and abs(vol - 0.3 * 0.25 * 0.25) < 1e-12), (len(ids[0]), len(ids[1]), vol)
+
+
+def test_3d_plastic_consistent_tangent_matches_finite_differences():
+    # Claim: the 3D consistent tangent d sigma / d H of the principal return (Mohr-Coulomb
+    # phi = 30, psi = 10 deg; Tresca) matches central differences (step 1e-7 in H: truncation
+    # and round-off ~1e-9 of the elastic modulus) to 1e-6 of lambda + 2 mu at plastic states
+    # on the main plane, on both edges and at the apex, elastic points, and near a triple
+    # root, all in rotated (non-axis) eigenvector frames (measured 5e-12 .. 4e-10).
+    from petscmpm.materials.mohr_coulomb import _trial_implicit_3d as mc3
+    from petscmpm.materials.tresca import _trial_implicit_3d as tr3
+
+    phi, psi = math.radians(30), math.radians(10)
+    # parameter rows: MC [c, sin phi, cos phi, sin psi, T, c_r, phi_r, xi_r, phi];
+    # Tresca [s_u, beta, rate_ref, 1/S_t, xi95] (S_t = 1: no softening)
+    mc = np.array([[5e3, math.sin(phi), math.cos(phi), math.sin(psi), 1e300, 5e3, phi, 0.0,
+                    phi]])
+    tr = np.array([[5e3, 0.0, 1.0, 1.0, 1.0]])
+    lam, mu = 1e7 * 0.3 / (1.3 * 0.4), 1e7 / 2.6
+    lame = np.array([[lam, mu]])
+    Q, _ = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))
+
+    def run(kernel, prm, S, H):
+        out, xi, T = np.empty((1, 9)), np.zeros((1, 1)), np.empty((1, 81))
+        kernel(H[None, :], lame, prm, S.reshape(1, 9), np.zeros((1, 1)), out, xi, T)
+        return out[0], T[0].reshape(9, 9), xi[0, 0]
+
+    states = {"plane": (-100e3, -200e3, -500e3), "edge s1 = s2": (-100e3, -101e3, -600e3),
+              "edge s2 = s3": (-50e3, -300e3, -300e3), "apex": (50e3, 45e3, 40e3),
+              "elastic": (-100e3, -104e3, -108e3), "triple": (-3e5, -3e5, -3e5 + 1.0)}
+    errs, plastic = {}, {}
+    for kname, kernel, prm in (("mc", mc3, mc), ("tresca", tr3, tr)):
+        for name, sp in states.items():
+            if kname == "tresca" and name == "apex":
+                continue  # no apex: (50 - 40) / 2 kPa is exactly s_u, a kink
+            S = Q @ np.diag(sp) @ Q.T
+            _, T, xi = run(kernel, prm, S, np.zeros(9))
+            fd = np.empty((9, 9))
+            for j in range(9):
+                dH = np.zeros(9)
+                dH[j] = 1e-7
+                fd[:, j] = (run(kernel, prm, S, dH)[0] - run(kernel, prm, S, -dH)[0]) / 2e-7
+            errs[kname, name] = float(np.abs(T - fd).max() / (lam + 2 * mu))
+            plastic[kname, name] = xi > 0
+    expect_plastic = {k: k[1] not in ("elastic", "triple") for k in errs}
+    PETSc.Sys.Print(f"\n3D tangent errors {max(errs.values()):.1e}")
+    assert all_true(plastic == expect_plastic and max(errs.values()) < 1e-6), (errs, plastic)
+
+
+@pytest.mark.parametrize("material", ["mohr_coulomb", "tresca"])
+def test_3d_implicit_plasticity_as_a_slab_is_the_plane_strain_answer(material):
+    # Claim (issue 21): the implicit stepper with the 3D consistent tangents of Mohr-Coulomb
+    # and Tresca (principal surface) on the yielding vertical cut run as a slab one cell
+    # thick with rollers repeats the plane-strain Newton history (rates to 1e-3, >= 1.7:
+    # measured 1.88, 3.8 for Mohr-Coulomb and 2.42, 1.81, 1.76 for Tresca in 2D and 3D
+    # alike; a wrong tangent drops them to ~1) and the plane-strain answer: positions,
+    # stresses (sigma_zz the carried out-of-plane stress) and plastic strains to 1e-10
+    # relative (two linear systems solved to Newton/Krylov tolerances 1e-12/1e-13;
+    # measured 3e-14).
+    from mpmtest import newton_rates
+
+    o = read_opts_file("scene_vertical_cut.opts")
+    for k in ("body_clay_tresca_su", "scene_gravity_ramp", "mpm_damping", "mpm_cfl",
+              "mpm_monitor"):
+        o.pop(k)
+    o.update({"body_clay_material": material, "mpm_stepper": "implicit",
+              "mpm_implicit_mode": "quasistatic", "mpm_load_steps": 4, "mpm_final_time": 1,
+              "ksp_type": "gmres", "ksp_gmres_restart": 200, "pc_type": "gamg",
+              "ksp_rtol": 1e-13, "snes_rtol": 1e-12, "snes_atol": 1e-7,
+              "scene_domain": "0,0,3,1.25", "mpm_h": 0.125})
+    if material == "mohr_coulomb":
+        o.update({"body_clay_mc_c": 4000, "body_clay_mc_phi": 20})
+    else:
+        o.update({"body_clay_tresca_su": 4000})
+    o3 = {**o, "mpm_dim": 3, "scene_domain": "0,0,0,3,1.25,0.125",
+          "body_clay_geometry": "box:0,0,0,2,1,0.125", "mpm_gravity": "0,-10,0",
+          "mpm_bc_zmin": "roller", "mpm_bc_zmax": "roller"}
+    if material == "tresca":
+        o["body_clay_tresca_surface"] = "principal"  # 3D's only surface
+    s2, s3 = run_case(o), run_case(o3)
+    r2, r3 = newton_rates(s2.stepper.history, 4), newton_rates(s3.stepper.history, 4)
+    names = ["x", "stress", "plastic_shear_strain"]
+    f2, f3 = s2.gather_fields(names + ["stress_zz"]), s3.gather_fields(names)
+    ok, worst = True, {}
+    if COMM.rank == 0:
+        row, ok = _twin_rows(s2, s3, f2, f3)
+        for name, c3, a2 in (("x", [0, 1], f2["x"]), ("stress", [0, 1, 3, 4, 8],
+                             np.hstack([f2["stress"], f2["stress_zz"]])),
+                             ("plastic_shear_strain", [0], f2["plastic_shear_strain"])):
+            worst[name] = float(np.abs(f3[name][:, c3] - a2[row]).max() / np.abs(a2).max())
+        worst["plastic points"] = int((f2["plastic_shear_strain"] > 0).sum())
+    ok, worst = COMM.bcast((ok, worst))
+    PETSc.Sys.Print(f"\n{material} slab: rates {r2} / {r3}, differences {worst}")
+    same_rates = len(r3) == len(r2) >= 2 and max(
+        abs(a - b) for a, b in zip(r2, r3, strict=True)) <= 1e-3
+    assert all_true(ok and same_rates and min(r3) >= 1.7 and worst["plastic points"] > 0
+                    and max(v for k, v in worst.items() if k != "plastic points") <= 1e-10), (
+        r2, r3, worst)
+
+
+@pytest.mark.parametrize("material", ["mohr_coulomb", "tresca"])
+def test_3d_implicit_plasticity_converges_quadratically_on_a_3d_cut(material):
+    # Claim (issue 21): on a genuinely 3D failure (the vertical cut as a block 2 x 1 x 1 m
+    # with a symmetry roller at z = 0 and free faces at x = 2 and z = 1, linear shapes),
+    # where every eigenvector pair of the return's spin terms is active, Newton with the 3D
+    # consistent tangent converges quadratically: rates >= 1.8 on the load steps with >= 4
+    # iterations (measured 2.09, 2.67 for Mohr-Coulomb, 3.42, 2.07, 1.88 for Tresca).
+    from mpmtest import newton_rates
+
+    o = read_opts_file("scene_vertical_cut.opts")
+    for k in ("body_clay_tresca_su", "scene_gravity_ramp", "mpm_damping", "mpm_cfl",
+              "mpm_monitor"):
+        o.pop(k)
+    o.update({"body_clay_material": material, "mpm_stepper": "implicit",
+              "mpm_implicit_mode": "quasistatic", "mpm_load_steps": 4, "mpm_final_time": 1,
+              "ksp_type": "gmres", "ksp_gmres_restart": 200, "pc_type": "gamg",
+              "ksp_rtol": 1e-13, "snes_rtol": 1e-12, "snes_atol": 1e-7, "mpm_h": 0.125,
+              "mpm_shape": "linear", "mpm_dim": 3, "scene_domain": "0,0,0,3,1.25,1.5",
+              "body_clay_geometry": "box:0,0,0,2,1,1", "mpm_gravity": "0,-10,0",
+              "mpm_bc_zmin": "roller"})
+    o.update({"body_clay_mc_c": 4000, "body_clay_mc_phi": 20} if material == "mohr_coulomb"
+             else {"body_clay_tresca_su": 4000})
+    sim = run_case(o)
+    rates = newton_rates(sim.stepper.history, 4)
+    with sim.particles.access("plastic_shear_strain") as xi:
+        plastic = COMM.allgather(int((xi > 0).sum()))
+    PETSc.Sys.Print(f"\n3D cut {material}: Newton rates {rates}, plastic points {plastic}")
+    assert all_true(len(rates) >= 2 and min(rates) >= 1.8 and min(plastic) > 0), (rates, plastic)

@@ -1,4 +1,4 @@
-"""Mohr-Coulomb for drained soil: non-associated, perfectly plastic, plane strain.
+"""Mohr-Coulomb for drained soil: non-associated, perfectly plastic, plane strain and 3D.
 
 Tension positive, principal stresses sigma_1 >= sigma_2 >= sigma_3 of the 3D stress (the
 in-plane pair and the carried out-of-plane sigma_zz).  Yield surface and plastic potential
@@ -19,8 +19,10 @@ the sign of the multipliers.  The
 consistent tangent is that of the return as an isotropic function of the trial stress
 (de Souza Neto et al., appendix A): in principal space dsigma_i/dsigma^tr_j = I - D n_g
 (n_f^T A^-1) per active set, and in plane the spin term (sigma_a - sigma_b)/(sigma^tr_a -
-sigma^tr_b) (I_s - E_a x E_a - E_b x E_b); times the elastic C.  The explicit update
-integrates the stress in the Jaumann rate form of the Tresca model before the return.
+sigma^tr_b) (I_s - E_a x E_a - E_b x E_b); times the elastic C.  In 3D the same return
+acts on the trial's Jacobi eigenvalues with the spin terms of all three eigenpairs
+(``return_tangent_3d``).  The explicit update integrates the stress in the Jaumann rate form
+of the Tresca model before the return.
 """
 
 from __future__ import annotations
@@ -425,9 +427,94 @@ def _trial_implicit(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, xi, tangen
         return_tangent(M, lam, mu, CH, tangent, p)
 
 
+# ------------------------------------------------------------- implicit, 3D
+@nb.njit(cache=True, inline="always")
+def small_strain_trial_3d(H, lam, mu, stress_n, p, out):
+    """out (9) = sigma^n + lam tr(H) I + mu (H + H^T), the small-strain trial in 3D."""
+    tr = H[p, 0] + H[p, 4] + H[p, 8]
+    for a in range(3):
+        for b in range(3):
+            out[3 * a + b] = stress_n[p, 3 * a + b] + mu * (H[p, 3 * a + b] + H[p, 3 * b + a]) \
+                + (lam * tr if a == b else 0.0)
+
+
+@nb.njit(cache=True)
+def return_tangent_3d(trial, lam, mu, c, sphi, cphi, spsi, T, stress, tangent, p, A, V, s,
+                      sout, Ds, Dp, pout):
+    """The principal return of a 3D small-strain trial (9) into row p of ``stress`` and its
+    consistent tangent d sigma / d H into row p of ``tangent`` (81, index (a*3 + A)*9 +
+    b*3 + B); returns the plastic shear strain increment.  With the trial's eigenvectors
+    n_k and eigenvalues s_k, the returned sigma = sum_k s'_k n_k n_k^T is an isotropic
+    function of the trial (de Souza Neto et al. 2008, appendix A):
+        d sigma = sum_kl (d s'_k / d s_l) (n_l . dT n_l) n_k n_k^T
+                + sum_{k<l} (s'_k - s'_l) / (s_k - s_l) (n_k . dT n_l) (n_k n_l^T + n_l n_k^T),
+    the quotient's limit at a double root d s'_k/d s_k - d s'_k/d s_l; and the trial's
+    dT / dH_bB = lam d_bB I + mu (e_b e_B^T + e_B e_b^T).  ``A``, ``V``, ``Ds``, ``Dp``
+    (3, 3) and ``s``, ``sout``, ``pout`` (3) scratch."""
+    for a in range(3):
+        for b in range(3):
+            A[a, b] = trial[3 * a + b]
+    jacobi(A, V)
+    for i in range(3):
+        s[i] = A[i, i]
+    order = np.argsort(-s)
+    _, dxi = principal_return(s[order], lam, mu, c, sphi, cphi, spsi, T, sout, Ds)
+    for i in range(3):  # back to the eigenvectors' own (unsorted) order
+        pout[order[i]] = sout[i]
+        for j in range(3):
+            Dp[order[i], order[j]] = Ds[i, j]
+    for a in range(3):
+        for b in range(3):
+            v = 0.0
+            for k in range(3):
+                v += pout[k] * V[a, k] * V[b, k]
+            stress[p, 3 * a + b] = v
+    for b in range(3):
+        for B in range(3):
+            col = 3 * b + B
+            for a in range(9):
+                tangent[p, 9 * a + col] = 0.0
+            for k in range(3):
+                dk = 0.0  # d s'_k = sum_l Dp_kl (n_l . dT n_l)
+                for m in range(3):
+                    dk += Dp[k, m] * ((lam if b == B else 0.0) + 2.0 * mu * V[b, m] * V[B, m])
+                for a in range(3):
+                    for aa in range(3):
+                        tangent[p, 9 * (3 * a + aa) + col] += dk * V[a, k] * V[aa, k]
+            for k, m in ((0, 1), (0, 2), (1, 2)):
+                if abs(s[k] - s[m]) > 1e-12 * (abs(s[k]) + abs(s[m]) + 1e-300):
+                    coef = (pout[k] - pout[m]) / (s[k] - s[m])
+                else:
+                    coef = Dp[k, k] - Dp[k, m]
+                t = coef * mu * (V[b, k] * V[B, m] + V[B, k] * V[b, m])  # n_k . dT n_m
+                for a in range(3):
+                    for aa in range(3):
+                        tangent[p, 9 * (3 * a + aa) + col] += t * (
+                            V[a, k] * V[aa, m] + V[a, m] * V[aa, k])
+    return dxi
+
+
+@nb.njit(cache=True)
+def _trial_implicit_3d(H, lame, prm, stress_n, xi_n, stress, xi, tangent):
+    """3D small-strain trial sigma^n + C : sym(H), the principal return and its consistent
+    tangent (``return_tangent_3d``), the softening lagged as in plane strain."""
+    trial = np.empty(9)
+    A, V, Ds, Dp = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    s, sout, pout = np.empty(3), np.empty(3), np.empty(3)
+    for p in range(H.shape[0]):
+        q = row(lame, p)
+        lam, mu = lame[q, 0], lame[q, 1]
+        q = row(prm, p)
+        small_strain_trial_3d(H, lam, mu, stress_n, p, trial)
+        c_, sp, cp = strength(prm, q, xi_n[p, 0])
+        xi[p, 0] = xi_n[p, 0] + return_tangent_3d(trial, lam, mu, c_, sp, cp, prm[q, 3],
+                                                  prm[q, 4], stress, tangent, p, A, V, s,
+                                                  sout, Ds, Dp, pout)
+
+
 class MohrCoulomb(PlanePlastic):
     name = "mohr_coulomb"
-    dims = (2, 3)  # plane strain, and 3D explicit (the 3D principal return)
+    dims = (2, 3)  # plane strain, and 3D (the 3D principal return and its tangent)
     axisymmetric_capable = True
     params_field = "mc_params"
     profile_parameters = ("E", "nu", "density", "mc_c", "mc_phi", "mc_psi", "mc_tension")
@@ -490,6 +577,10 @@ class MohrCoulomb(PlanePlastic):
     @staticmethod
     def trial_kernel(*args):
         _trial_implicit(*args)
+
+    @staticmethod
+    def trial_kernel_3d(*args):
+        _trial_implicit_3d(*args)
 
     def describe(self) -> dict:
         d = super().describe()

@@ -5,7 +5,9 @@ model's own numba kernel
 
     trial_kernel(H, lame, params, stress_n, szz_n, xi_n, stress, szz, xi, tangent)
 
-(small strain: trial sigma^n + C : sym(H), the model's return, d sigma / d H in (n, 16)).
+(small strain: trial sigma^n + C : sym(H), the model's return, d sigma / d H in (n, 16));
+in 3D ``trial_kernel_3d(H, lame, params, stress_n, xi_n, stress, xi, tangent)`` on the full
+stress (n, 9) with the tangent (n, 81).
 """
 
 from __future__ import annotations
@@ -69,16 +71,11 @@ class PlanePlastic(ElasticBase):
 
     def check_dim(self, reader, dim):
         """The dimensions of the model (a scene's body builds it without the -mpm_material
-        check of petscmpm.dimensions), and no implicit stepper in 3D (no 3D consistent
-        tangent yet)."""
+        check of petscmpm.dimensions)."""
         if dim not in self.dims:
             raise UserError(f"option -mpm_material: value '{self.name}' is not allowed with "
                             f"-mpm_dim {dim}; the model runs in "
                             + " or ".join(f"{d}D" for d in self.dims))
-        if dim == 3 and reader.database.getString("mpm_stepper", "explicit") == "implicit":
-            raise UserError("option -mpm_stepper: value 'implicit' is not allowed with "
-                            f"-mpm_material {self.name} in 3D (no 3D consistent tangent yet); "
-                            "use explicit or genalpha")
 
     def own_fields(self):
         # the out-of-plane stress of plane strain (3D carries it in the stress itself)
@@ -108,6 +105,15 @@ class PlanePlastic(ElasticBase):
     # ------------------------------------------------------------- implicit
     def trial(self, particles, H, state):
         n = H.shape[0]
+        if self.dim == 3:  # the full 3D stress, tangent (n, 81)
+            if state.get("plastic_n") != n:
+                state.update(plastic_n=n, xi=np.zeros((n, 1)), tangent=np.zeros((n, 81)))
+            with particles.access("F", "stress", "plastic_shear_strain") as (F, s, xi):
+                ik.trial_kinematics(H, F, state["F"])
+                with self.lame(particles) as lame, self.parameters(particles) as prm:
+                    self.trial_kernel_3d(H, lame, prm, s, xi, state["stress"], state["xi"],
+                                         state["tangent"])
+            return
         if state.get("plastic_n") != n:
             state.update(plastic_n=n, szz=np.zeros((n, 1)), xi=np.zeros((n, 1)),
                          tangent=np.zeros((n, 16)))
@@ -122,6 +128,12 @@ class PlanePlastic(ElasticBase):
         out[:] = state["tangent"]
 
     def commit(self, particles, state):
+        if self.dim == 3:
+            with particles.access("F", "stress", "plastic_shear_strain") as (F, s, xi):
+                F[:] = state["F"]
+                s[:] = state["stress"]
+                xi[:] = state["xi"]
+            return
         with particles.access("F", "stress", "stress_zz", "plastic_shear_strain") as (
                 F, s, szz, xi):
             F[:] = state["F"]

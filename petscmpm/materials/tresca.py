@@ -39,7 +39,9 @@ from petscmpm.materials.mohr_coulomb import (
     mc_return,
     principal_return_3d,
     return_tangent,
+    return_tangent_3d,
     small_strain_trial,
+    small_strain_trial_3d,
 )
 from petscmpm.materials.plane_plastic import PlanePlastic
 from petscmpm.options import Option
@@ -444,6 +446,10 @@ class Tresca(PlanePlastic):
     def trial_kernel(self, *args):
         (_trial_implicit_principal if self.principal else _trial_implicit)(*args)
 
+    @staticmethod
+    def trial_kernel_3d(*args):
+        _trial_implicit_3d(*args)
+
     def describe(self) -> dict:
         d = super().describe()
         d.update({"su_ref": self.su_ref, "beta": self.beta, "rate_ref": self.rate_ref,
@@ -521,3 +527,22 @@ def _trial_implicit_principal(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, 
         stress[p, 1] = stress[p, 2] = out[3]
         xi[p, 0] = xi_n[p, 0] + dxi
         return_tangent(M, lam, mu, CH, tangent, p)
+
+
+@nb.njit(cache=True)
+def _trial_implicit_3d(H, lame, prm, stress_n, xi_n, stress, xi, tangent):
+    """``_trial_implicit_principal`` in 3D: the small-strain trial, the principal return
+    with c = s_u(xi^n), phi = psi = 0 and its consistent tangent
+    (mohr_coulomb.return_tangent_3d)."""
+    trial = np.empty(9)
+    A, V, Ds, Dp = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    s, sout, pout = np.empty(3), np.empty(3), np.empty(3)
+    for p in range(H.shape[0]):
+        q = row(lame, p)
+        lam, mu = lame[q, 0], lame[q, 1]
+        q = row(prm, p)
+        small_strain_trial_3d(H, lam, mu, stress_n, p, trial)
+        su = prm[q, 0] * _softening(xi_n[p, 0], prm[q, 3], prm[q, 4])[0]
+        xi[p, 0] = xi_n[p, 0] + return_tangent_3d(trial, lam, mu, su, 0.0, 1.0, 0.0, np.inf,
+                                                  stress, tangent, p, A, V, s, sout, Ds, Dp,
+                                                  pout)
