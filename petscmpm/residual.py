@@ -125,9 +125,9 @@ class ResidualAssembly:
         """``assemble`` (both blocks, the committed stress) with the fused P2G ``kernel`` of
         a tensor-product shape (petscmpm.fused), which evaluates the weights itself.
         Collective."""
-        if self.dof != 7 or self.dim != 2:  # the fused kernels write [m, m v, f_int, f_ext]
-            raise ValueError(f"assemble_fused: a 2D layout of 7 values a node is needed, "
-                             f"this assembly has {self.dof} in {self.dim}D")
+        if self.dim == 1 or self.dof != 1 + 3 * self.dim:  # [m, m v, f_int, f_ext]
+            raise ValueError(f"assemble_fused: a 2D or 3D layout of 1 + 3 dim values a node "
+                             f"is needed, this assembly has {self.dof} in {self.dim}D")
         la = self._begin()
         names = ["x", "mass", "v", "vol0", "F", "stress"]
         if particles.has("body_force"):

@@ -502,6 +502,25 @@ def test_3d_plastic_consistent_tangent_matches_finite_differences():
     assert all_true(plastic == expect_plastic and max(errs.values()) < 1e-6), (errs, plastic)
 
 
+def _implicit_cut(material, **extra):
+    """The yielding vertical cut (options/scene_vertical_cut.opts) as 4 quasi-static
+    implicit load steps of Mohr-Coulomb (c = 4 kPa, phi = 20 deg) or Tresca (s_u = 4 kPa),
+    Newton to 1e-12 with GMRES + GAMG to 1e-13; ``extra`` options on top."""
+    o = read_opts_file("scene_vertical_cut.opts")
+    for k in ("body_clay_tresca_su", "scene_gravity_ramp", "mpm_damping", "mpm_cfl",
+              "mpm_monitor"):
+        o.pop(k)
+    o.update({"body_clay_material": material, "mpm_stepper": "implicit",
+              "mpm_implicit_mode": "quasistatic", "mpm_load_steps": 4, "mpm_final_time": 1,
+              "ksp_type": "gmres", "ksp_gmres_restart": 200, "pc_type": "gamg",
+              "ksp_rtol": 1e-13, "snes_rtol": 1e-12, "snes_atol": 1e-7,
+              "scene_domain": "0,0,3,1.25", "mpm_h": 0.125})
+    o.update({"body_clay_mc_c": 4000, "body_clay_mc_phi": 20} if material == "mohr_coulomb"
+             else {"body_clay_tresca_su": 4000})
+    o.update(extra)
+    return o
+
+
 @pytest.mark.parametrize("material", ["mohr_coulomb", "tresca"])
 def test_3d_implicit_plasticity_as_a_slab_is_the_plane_strain_answer(material):
     # Claim (issue 21): the implicit stepper with the 3D consistent tangents of Mohr-Coulomb
@@ -514,19 +533,7 @@ def test_3d_implicit_plasticity_as_a_slab_is_the_plane_strain_answer(material):
     # measured 3e-14).
     from mpmtest import newton_rates
 
-    o = read_opts_file("scene_vertical_cut.opts")
-    for k in ("body_clay_tresca_su", "scene_gravity_ramp", "mpm_damping", "mpm_cfl",
-              "mpm_monitor"):
-        o.pop(k)
-    o.update({"body_clay_material": material, "mpm_stepper": "implicit",
-              "mpm_implicit_mode": "quasistatic", "mpm_load_steps": 4, "mpm_final_time": 1,
-              "ksp_type": "gmres", "ksp_gmres_restart": 200, "pc_type": "gamg",
-              "ksp_rtol": 1e-13, "snes_rtol": 1e-12, "snes_atol": 1e-7,
-              "scene_domain": "0,0,3,1.25", "mpm_h": 0.125})
-    if material == "mohr_coulomb":
-        o.update({"body_clay_mc_c": 4000, "body_clay_mc_phi": 20})
-    else:
-        o.update({"body_clay_tresca_su": 4000})
+    o = _implicit_cut(material)
     o3 = {**o, "mpm_dim": 3, "scene_domain": "0,0,0,3,1.25,0.125",
           "body_clay_geometry": "box:0,0,0,2,1,0.125", "mpm_gravity": "0,-10,0",
           "mpm_bc_zmin": "roller", "mpm_bc_zmax": "roller"}
@@ -562,20 +569,10 @@ def test_3d_implicit_plasticity_converges_quadratically_on_a_3d_cut(material):
     # iterations (measured 2.09, 2.67 for Mohr-Coulomb, 3.42, 2.07, 1.88 for Tresca).
     from mpmtest import newton_rates
 
-    o = read_opts_file("scene_vertical_cut.opts")
-    for k in ("body_clay_tresca_su", "scene_gravity_ramp", "mpm_damping", "mpm_cfl",
-              "mpm_monitor"):
-        o.pop(k)
-    o.update({"body_clay_material": material, "mpm_stepper": "implicit",
-              "mpm_implicit_mode": "quasistatic", "mpm_load_steps": 4, "mpm_final_time": 1,
-              "ksp_type": "gmres", "ksp_gmres_restart": 200, "pc_type": "gamg",
-              "ksp_rtol": 1e-13, "snes_rtol": 1e-12, "snes_atol": 1e-7, "mpm_h": 0.125,
-              "mpm_shape": "linear", "mpm_dim": 3, "scene_domain": "0,0,0,3,1.25,1.5",
-              "body_clay_geometry": "box:0,0,0,2,1,1", "mpm_gravity": "0,-10,0",
-              "mpm_bc_zmin": "roller"})
-    o.update({"body_clay_mc_c": 4000, "body_clay_mc_phi": 20} if material == "mohr_coulomb"
-             else {"body_clay_tresca_su": 4000})
-    sim = run_case(o)
+    sim = run_case(_implicit_cut(material, mpm_shape="linear", mpm_dim=3,
+                                 scene_domain="0,0,0,3,1.25,1.5",
+                                 body_clay_geometry="box:0,0,0,2,1,1", mpm_gravity="0,-10,0",
+                                 mpm_bc_zmin="roller"))
     rates = newton_rates(sim.stepper.history, 4)
     with sim.particles.access("plastic_shear_strain") as xi:
         plastic = COMM.allgather(int((xi > 0).sum()))

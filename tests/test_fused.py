@@ -45,6 +45,18 @@ CASES = [("linear", "flip", DISKS), ("linear", "apic", DISKS), ("ugimp", "blend"
          ("cpdi1", "flip", DISKS), ("cpdi1", "blend", COLUMN), ("cpdi1", "pic", NEO_DISKS)]
 
 
+# 3D (petscmpm.fused3d): the vibration MMS at a large amplitude (particles cross the z
+# split of 2 ranks) and the column under self-weight as a 3D column (the folded stencils at
+# the walls and base, body forces from the grid's mass), linear elastic
+VIB3D = {**read_opts_file("mms_vibration_3d.opts"), "mms_amplitude": 0.1, "mpm_h": 1 / 8,
+         "mpm_monitor": 0}
+COLUMN3D = {**COLUMN, "mpm_dim": 3, "mpm_max_steps": 30, "mpm_material": "linear_elastic"}
+NAMES.update({id(VIB3D): "vibration-3d", id(COLUMN3D): "column-3d"})
+CASES += [("linear", "flip", VIB3D), ("linear", "apic", VIB3D), ("ugimp", "blend", VIB3D),
+          ("bspline2", "apic", VIB3D), ("bspline3", "pic", VIB3D), ("ugimp", "flip", COLUMN3D),
+          ("bspline2", "apic", COLUMN3D)]
+
+
 @pytest.mark.parametrize("shape,update,base", CASES,
                          ids=[f"{s}-{u}-{NAMES[id(b)]}"
                               for s, u, b in CASES])

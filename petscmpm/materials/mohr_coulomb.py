@@ -343,6 +343,16 @@ def principal_return_3d(trial, lam, mu, c, sphi, cphi, spsi, T, stress, p, A, V,
         for a in range(9):
             stress[p, a] = trial[a]
         return 0.0
+    return spectral_return(trial, lam, mu, c, sphi, cphi, spsi, T, stress, p, A, V, s, sout,
+                           Ds)[1]
+
+
+@nb.njit(cache=True)
+def spectral_return(trial, lam, mu, c, sphi, cphi, spsi, T, stress, p, A, V, s, sout, Ds):
+    """The return of a 3D trial stress (9) on its Jacobi eigenvalues ``s`` (eigenvectors
+    the columns of ``V``) into row p of ``stress``, sigma = sum_i sigma'_i n_i n_i^T in
+    descending order; returns (that order of the eigenvalues, the plastic shear strain
+    increment), ``sout`` the returned and ``Ds`` the sorted d sigma' / d s."""
     for a in range(3):
         for b in range(3):
             A[a, b] = trial[3 * a + b]
@@ -358,7 +368,7 @@ def principal_return_3d(trial, lam, mu, c, sphi, cphi, spsi, T, stress, p, A, V,
                 k = order[i]
                 v += sout[i] * V[a, k] * V[b, k]
             stress[p, 3 * a + b] = v
-    return dxi
+    return order, dxi
 
 
 @nb.njit(cache=True)
@@ -451,24 +461,12 @@ def return_tangent_3d(trial, lam, mu, c, sphi, cphi, spsi, T, stress, tangent, p
     the quotient's limit at a double root d s'_k/d s_k - d s'_k/d s_l; and the trial's
     dT / dH_bB = lam d_bB I + mu (e_b e_B^T + e_B e_b^T).  ``A``, ``V``, ``Ds``, ``Dp``
     (3, 3) and ``s``, ``sout``, ``pout`` (3) scratch."""
-    for a in range(3):
-        for b in range(3):
-            A[a, b] = trial[3 * a + b]
-    jacobi(A, V)
-    for i in range(3):
-        s[i] = A[i, i]
-    order = np.argsort(-s)
-    _, dxi = principal_return(s[order], lam, mu, c, sphi, cphi, spsi, T, sout, Ds)
+    order, dxi = spectral_return(trial, lam, mu, c, sphi, cphi, spsi, T, stress, p, A, V, s,
+                                 sout, Ds)
     for i in range(3):  # back to the eigenvectors' own (unsorted) order
         pout[order[i]] = sout[i]
         for j in range(3):
             Dp[order[i], order[j]] = Ds[i, j]
-    for a in range(3):
-        for b in range(3):
-            v = 0.0
-            for k in range(3):
-                v += pout[k] * V[a, k] * V[b, k]
-            stress[p, 3 * a + b] = v
     for b in range(3):
         for B in range(3):
             col = 3 * b + B

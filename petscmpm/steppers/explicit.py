@@ -23,7 +23,7 @@ from contextlib import nullcontext
 import numba as nb
 import numpy as np
 
-from petscmpm import fused, transfer
+from petscmpm import fused, fused3d, transfer
 from petscmpm.errors import BlowUpError, UserError
 from petscmpm.ghosts import GhostExchange
 from petscmpm.options import Option
@@ -605,7 +605,7 @@ class ExplicitStepper:
 
     def fused_kernels(self, sim):
         """The shape's fused (P2G, G2P) pair when this run's step can use it, else None."""
-        if not self.fused_option or self.genalpha or sim.dim != 2 or self.scheme != "usl" \
+        if not self.fused_option or self.genalpha or sim.dim == 1 or self.scheme != "usl" \
                 or self.update == "xpic" or self.projection != "lumped" \
                 or self.antilocking is not None or sim.filter is not None \
                 or self.layout.multi or self.geometry.hoop \
@@ -613,6 +613,8 @@ class ExplicitStepper:
             return None
         self.fused_material = _fused_material(sim.material, sim.shape.name,
                                               self.update == "apic")
+        if sim.dim == 3:  # the material after the pass (petscmpm.fused3d)
+            return fused3d.kernels(sim.shape.name)
         return fused.kernels(sim.shape.name, self.affine_field() is not None)
 
     def start(self, sim, cache):

@@ -57,30 +57,56 @@ OPTIONS = (
 def tangent_triplets(idx, gw, vol0, F, T, dim, rows, cols, vals):
     """Triplets (ghosted-local dof indices) of Σ_p V_p^n (∇w_i)_A T_aAbB (∇w_j)_B.
 
-    Stencil slots without a gradient (a shape that touches fewer nodes than its stencil
-    pads them, possibly with a far node index) add nothing and are skipped: their explicit
-    zeros would couple nodes outside the DMDA's preallocated stencil, and every such
-    entry costs PETSc a reallocation of the matrix (minutes at 1e5 particles)."""
+    A particle's stencil slots on the same node (CPDI's corners share nodes: 16 slots on 9
+    nodes in 2D, 64 on 27 in 3D) are merged first, their gradients summed (the form is
+    bilinear in them: the same matrix to round-off, (nn/unique)^2 fewer triplets), and the
+    contraction is split, G_k,abB = Σ_A (∇w_k)_A T_aAbB once a node, then Σ_B G_k,abB
+    (∇w_m)_B a node pair (dim^4 + dim^3 operations instead of dim^4 a pair).
+    Slots without a gradient (a shape that touches fewer nodes than its stencil pads them,
+    possibly with a far node index) add nothing and are skipped: their explicit zeros
+    would couple nodes outside the DMDA's preallocated stencil, and every such entry costs
+    PETSc a reallocation of the matrix (minutes at 1e5 particles)."""
     n, nn = idx.shape
+    d2 = dim * dim
+    node = np.empty(nn, dtype=np.int64)
+    grad = np.empty((nn, dim))
+    G = np.empty((nn, d2 * dim))
     q = 0
     for p in range(n):
         vol = vol0[p, 0] * transfer.det(F[p], dim)
+        u = 0  # the particle's distinct nodes with a gradient
         for k in range(nn):
             if transfer.no_gradient(gw, p, k, dim):
                 continue
+            j = 0
+            while j < u and node[j] != idx[p, k]:
+                j += 1
+            if j == u:
+                node[u] = idx[p, k]
+                for A in range(dim):
+                    grad[u, A] = gw[p, k, A]
+                u += 1
+            else:
+                for A in range(dim):
+                    grad[j, A] += gw[p, k, A]
+        for k in range(u):
             for a in range(dim):
-                r = idx[p, k] * dim + a
-                for m in range(nn):
-                    if transfer.no_gradient(gw, p, m, dim):
-                        continue
-                    for b in range(dim):
+                for b in range(dim):
+                    for B in range(dim):
                         s = 0.0
                         for A in range(dim):
-                            for B in range(dim):
-                                s += gw[p, k, A] * T[p, ((a * dim + A) * dim + b) * dim + B] \
-                                    * gw[p, m, B]
+                            s += grad[k, A] * T[p, ((a * dim + A) * dim + b) * dim + B]
+                        G[k, (a * dim + b) * dim + B] = s
+        for k in range(u):
+            for a in range(dim):
+                r = node[k] * dim + a
+                for m in range(u):
+                    for b in range(dim):
+                        s = 0.0
+                        for B in range(dim):
+                            s += G[k, (a * dim + b) * dim + B] * grad[m, B]
                         rows[q] = r
-                        cols[q] = idx[p, m] * dim + b
+                        cols[q] = node[m] * dim + b
                         vals[q] = vol * s
                         q += 1
     return q
