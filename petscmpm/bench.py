@@ -194,7 +194,8 @@ def _set_options(items):
 
 
 def compare(a):
-    """Before (``--compare`` option left at its default) and after (set) on 1 rank, each
+    """Before (``--compare`` option left at its default) and after (set) on 1 rank (the
+    block of ``--dim``), each
     configuration's runs alternating with the other's and with the same-work C kernel's
     ``--repeat`` times; the fastest run of each is kept (the machine is shared and noisy:
     the ratio to C is the figure that carries over)."""
@@ -208,13 +209,14 @@ def compare(a):
     for shape in a.shapes.split(","):
         kernel = None if a.no_reference else refkernel.matching(
             shape, given.get("-mpm_velocity_update", "flip"),
-            given.get("-mpm_material", "linear_elastic"))
+            given.get("-mpm_material", "linear_elastic"), a.dim)
         for npart in (float(s) for s in a.particles.split(",")):
             best = {}
             c_best = 0.0
             for _ in range(a.repeat):
                 for label, opts in (("default", []), ("set", after)):
-                    s = run(block_h(npart), shape, 1, a.steps, extra=[*extra, *opts])
+                    s = run(block_h(npart, a.dim), shape, 1, a.steps, opts=BLOCK_OPTS[a.dim],
+                            extra=[*extra, *opts])
                     if label not in best or s["particle_steps_per_s"] > \
                             best[label]["particle_steps_per_s"]:
                         best[label] = s

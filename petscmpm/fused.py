@@ -9,8 +9,8 @@ particle into a few L1-resident numbers and scatter or gather straight away; the
 are those of ``transfer.p2g`` and ``transfer.g2p_blend`` / ``apic_b`` (same operations in
 the same order, bit-identical, except APIC's D_p = sum_i w_ip r r^T, summed direction by
 direction here: equal to round-off; tests/test_fused.py).  The kernels are written for
-dim = 2: with the dimension a run-time value numba cannot unroll the component loops, and
-the generic kernel measured 1.5x slower (docs/performance.md).
+dim = 2 (3D: petscmpm.fused3d): with the dimension a run-time value numba cannot unroll
+the component loops, and the generic kernel measured 1.5x slower (docs/performance.md).
 
 A per-shape wrapper binds the 1D kernel as a compile-time constant (numba caches a
 module-level kernel once; a function passed as an argument would not be cached).
