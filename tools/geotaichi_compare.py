@@ -25,22 +25,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
 import tempfile
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-E, NU, RHO, G = 1e7, 0.3, 1000.0, 9.81
-
-
-def time_step(h):
-    """CFL 0.5 of the P-wave speed c = sqrt((lambda + 2 mu) / rho)."""
-    lam = E * NU / ((1 + NU) * (1 - 2 * NU))
-    mu = E / (2 * (1 + NU))
-    return 0.5 * h / math.sqrt((lam + 2 * mu) / RHO)
-
+import peer_block  # tools/, beside this script
+from peer_block import NU, RHO, E, G, time_step
 
 DRIVER = r'''
 import json, sys, time
@@ -112,32 +103,8 @@ def run_geotaichi(python, n, steps, work):
 
 
 def run_petscmpm(n, steps, work):
-    h = 1.0 / n
-    summ = os.path.join(work, "s.json")
-    out = os.path.join(work, "p")
-    cmd = [os.path.join(ROOT, ".venv", "bin", "python"), "-m", "petscmpm", "-mpm_case",
-           "elastic_block", "-mpm_dim", "3", "-mpm_material", "linear_elastic",
-           "-mpm_ppc", "2", "-mpm_shape", "linear", "-mpm_h", repr(h),
-           "-block_velocity", "0", "-mpm_gravity", f"0,0,{-G}", "-mpm_dt", repr(time_step(h)),
-           "-mpm_max_steps", str(steps), "-mpm_final_time", "1e9", "-mpm_E", repr(E),
-           "-mpm_nu", repr(NU), "-mpm_density", repr(RHO), "-mpm_summary", summ,
-           "-mpm_output", out, "-mpm_output_fields", "v", "-mpm_output_interval",
-           str(10 * steps)]
-    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
-    if p.returncode:
-        raise SystemExit(p.stdout + p.stderr)
-    import h5py
-    import numpy as np
-
-    with open(summ) as fh:
-        s = json.load(fh)
-    with h5py.File(out + ".h5", "r") as f:
-        first = f["particles"][sorted(f["particles"])[0]]["points"][:, 2]
-        last = f["particles"][sorted(f["particles"])[-1]]["points"][:, 2]
-        uz = float(np.mean(last) - np.mean(first))
-    per_step = s["loop_time_s"] / max(1, s["steps"] - 1)
-    return {"particles": s["particles"], "per_step": per_step, "steps": s["steps"],
-            "mean_uz": uz}
+    """petscmpm on the 3D block (tools/peer_block.py)."""
+    return peer_block.run_petscmpm(n, steps, work, 3)
 
 
 def install(prefix):
@@ -171,10 +138,10 @@ def main(argv=None):
         gt_step = (full["loop_s"] - short["loop_s"]) / (full["steps"] - short["steps"])
         rg = full["particles"] / gt_step
         rp = p["particles"] / p["per_step"]
-        diff = abs(full["mean_uz"] - p["mean_uz"]) / max(abs(p["mean_uz"]), 1e-300)
+        diff = abs(full["mean_uz"] - p["mean_u"]) / max(abs(p["mean_u"]), 1e-300)
         print(f"| {n}^3 | {p['particles']} | {p['steps']} ({full['steps']}) | {gt_step:.4g} | "
               f"{p['per_step']:.4g} | {rg:.3g} | {rp:.3g} | {rp / rg:.2f} | "
-              f"{full['mean_uz']:.6e} | {p['mean_uz']:.6e} | {diff:.1e} |", flush=True)
+              f"{full['mean_uz']:.6e} | {p['mean_u']:.6e} | {diff:.1e} |", flush=True)
 
 
 if __name__ == "__main__":

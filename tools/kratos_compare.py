@@ -31,22 +31,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
 import tempfile
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-E, NU, RHO, G = 1e7, 0.3, 1000.0, 9.81
-
-
-def time_step(h):
-    """CFL 0.5 of the P-wave speed (petscmpm's -mpm_cfl 0.5 without the velocity term)."""
-    lam = E * NU / ((1 + NU) * (1 - 2 * NU))
-    mu = E / (2 * (1 + NU))
-    return 0.5 * h / math.sqrt((lam + 2 * mu) / RHO)
+import peer_block  # tools/, beside this script
+from peer_block import NU, RHO, ROOT, E, G, time_step
 
 
 def _quads(n, name, element):
@@ -164,31 +156,11 @@ def _run_driver(python, work, n):
 
 
 def run_petscmpm(n, steps, work):
-    h = 1.0 / n
-    summ = os.path.join(work, "s.json")
-    out = os.path.join(work, "p")
-    cmd = [os.path.join(ROOT, ".venv", "bin", "python"), "-m", "petscmpm", "-mpm_case",
-           "elastic_block", "-mpm_dim", "2", "-mpm_material", "linear_elastic",
-           "-mpm_ppc", "2", "-mpm_shape", "linear", "-mpm_h", repr(h),
-           "-block_velocity", "0", "-mpm_gravity", f"0,{-G}", "-mpm_dt", repr(time_step(h)),
-           "-mpm_max_steps", str(steps), "-mpm_final_time", "1e9", "-mpm_E", repr(E),
-           "-mpm_nu", repr(NU), "-mpm_density", repr(RHO), "-mpm_summary", summ,
-           "-mpm_output", out, "-mpm_output_fields", "v"]
-    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
-    if p.returncode:
-        raise SystemExit(p.stdout + p.stderr)
-    import h5py
-    import numpy as np
-
-    with open(summ) as fh:
-        s = json.load(fh)
-    with h5py.File(out + ".h5", "r") as f:
-        last = f["particles"][sorted(f["particles"])[-1]]
-        # the block fills the unit square: the particles' initial mean height is 1/2
-        uy = float(np.mean(last["points"][:, 1])) - 0.5
-    # the loop time over every step (Kratos' is the whole solution loop too)
-    per_step = s["loop_time_s"] / max(1, s["steps"] - 1)
-    return {"particles": s["particles"], "loop_s": per_step * s["steps"], "mean_uy": uy}
+    """petscmpm on the 2D block (tools/peer_block.py), in this table's terms: the loop time
+    over every step (Kratos' is the whole solution loop too)."""
+    r = peer_block.run_petscmpm(n, steps, work, 2)
+    return {"particles": r["particles"], "loop_s": r["per_step"] * r["steps"],
+            "mean_uy": r["mean_u"]}
 
 
 COLUMN_W, COLUMN_E = 0.125, 1e7
