@@ -187,9 +187,13 @@ class Particles:
         with self.access(self.position_field) as x:
             if self.comm.getSize() == 1:  # one owner: only the box test
                 return owner, _classify_serial(x, grid.lo, grid.hi, owner), 0
+            start, end = grid.owned_cells()
+            margin = 1e-9 * grid.h
             nout, nmove = _classify(x, grid.lo, grid.hi, grid.h,
                                     np.asarray(grid.ncells, dtype=np.int64),
-                                    grid.cell_rank_offset, self.comm.getRank(), owner)
+                                    grid.cell_rank_offset, self.comm.getRank(),
+                                    grid.lo + start * grid.h + margin,
+                                    grid.lo + end * grid.h - margin, owner)
         return owner, nout, nmove
 
     def handle_outside(self, grid, policy, step, time):
@@ -264,12 +268,21 @@ def lattice_points(grid, k, block=0):
 
 
 @nb.njit(cache=True)
-def _classify(x, lo, hi, h, ncells, cell_rank_offset, me, owner):
-    """Owner rank per particle from its cell; -1 for particles outside the closed box."""
+def _classify(x, lo, hi, h, ncells, cell_rank_offset, me, olo, ohi, owner):
+    """Owner rank per particle from its cell; -1 for particles outside the closed box.
+    A particle strictly inside ``olo``..``ohi`` (this rank's owned cells shrunk by 1e-9
+    h, far more than the rounding of (x - lo) / h) is this rank's without the divisions."""
     n, dim = x.shape
     nout = 0
     nmove = 0
     for p in range(n):
+        home = True
+        for d in range(dim):
+            if not (olo[d] < x[p, d] < ohi[d]):
+                home = False
+        if home:
+            owner[p] = me
+            continue
         r = 0
         outside = False
         for d in range(dim):
@@ -293,17 +306,23 @@ def _classify(x, lo, hi, h, ncells, cell_rank_offset, me, owner):
 
 @nb.njit(cache=True)
 def _classify_serial(x, lo, hi, owner):
-    """``_classify`` on one rank: owner 0 inside the closed box, -1 outside (also for NaN);
-    the number outside."""
+    """``_classify`` on one rank: the number outside the closed box (also NaN), and only
+    when there are any, owner 0 inside and -1 outside (one rank reads the owners only
+    then: the usual step writes no owner array)."""
     n, dim = x.shape
     nout = 0
     for p in range(n):
-        inside = True
         for d in range(dim):
             if not (lo[d] <= x[p, d] <= hi[d]):
-                inside = False
-        owner[p] = 0 if inside else -1
-        nout += 0 if inside else 1
+                nout += 1
+                break
+    if nout:
+        for p in range(n):
+            inside = True
+            for d in range(dim):
+                if not (lo[d] <= x[p, d] <= hi[d]):
+                    inside = False
+            owner[p] = 0 if inside else -1
     return nout
 
 
