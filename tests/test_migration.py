@@ -107,3 +107,31 @@ def test_four_oversubscribed_ranks_give_the_one_rank_answer():
     worst, why = COMM.bcast((worst, why))
     PETSc.Sys.Print(f"\n4 ranks vs 1: largest relative difference {worst}")
     assert all_true(why is None and worst <= 1e-12), why
+
+
+@pytest.mark.parametrize("opts", ["colliding_disks.opts", "mms_vibration_3d.opts"])
+def test_the_owned_box_shortcut_gives_the_owners_of_the_cell_division(opts):
+    # Claim: the classification's shortcut (a particle strictly inside the rank's owned
+    # cells shrunk by 1e-9 h is this rank's, no division) gives exactly the owners of the
+    # division (x - lo) / h for every particle, including points on cell and rank
+    # boundaries and 1e-12 m either side of them (2 ranks, 2D and 3D; exact equality).
+    from petscmpm.particles import _classify
+
+    o = read_opts_file(opts)
+    o.pop("mpm_monitor", None)
+    g = make_sim(o).grid
+    rng = np.random.default_rng(COMM.rank)
+    n = 100_000
+    x = g.lo + rng.random((n, g.dim)) * (g.hi - g.lo)
+    x[: n // 2] = g.lo + rng.integers(0, max(g.ncells) + 1, size=(n // 2, g.dim)) * g.h
+    x[: n // 4] += rng.choice([-1.0, 1.0], size=(n // 4, g.dim)) * 1e-12
+    x = np.clip(x, g.lo, g.hi)
+    ncells = np.asarray(g.ncells, dtype=np.int64)
+    start, end = g.owned_cells()
+    fast, slow = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    rf = _classify(x, g.lo, g.hi, g.h, ncells, g.cell_rank_offset, COMM.rank,
+                   g.lo + start * g.h + 1e-9 * g.h, g.lo + end * g.h - 1e-9 * g.h, fast)
+    rs = _classify(x, g.lo, g.hi, g.h, ncells, g.cell_rank_offset, COMM.rank,
+                   g.hi + 1.0, g.lo - 1.0, slow)  # an empty box: every particle divides
+    home = float(np.mean(fast == COMM.rank))
+    assert all_true(rf == rs and np.array_equal(fast, slow) and 0.2 < home < 0.8), (rf, rs)
