@@ -1,10 +1,11 @@
 """Fused explicit kernels in 3D: the tensor-product shape functions evaluated inside P2G
 and G2P (petscmpm.fused's 2D kernels, one dimension up).
 
-The shape-cache path writes 3 x npd^3 node ids, weights and gradients a particle (8 nodes
-for the linear hat, 27 for uGIMP and the quadratic B-spline, 64 for the cubic: 256 B to
-2 kB) once a step and reads them twice; these kernels evaluate the 1D kernels (``shapes/*``)
-of the three directions into six short scratch arrays and scatter or gather on the way.
+The shape-cache path writes a node id, a weight and a 3-gradient for each of a particle's
+npd^3 nodes (8 for the linear hat, 27 for uGIMP and the quadratic B-spline, 64 for the
+cubic: 40 B a node, 320 B to 2.5 kB a particle) once a step and reads them twice; these
+kernels evaluate the 1D kernels (``shapes/*``) of the three directions into six short
+scratch arrays and scatter or gather on the way.
 They do transfer.p2g's and transfer.g2p_blend's operations in their order: a weight is
 wx_a (wy_b wz_c), its gradient (dwx_a (wy_b wz_c), (wx_a dwy_b) wz_c, (wx_a wy_b) dwz_c) / h
 (shapes/tensor.py's 3D loop), the nodes in the cache's order (x fastest) -- bit-identical
