@@ -1,6 +1,6 @@
 """petscmpm beside GeoTaichi's MPM on the same explicit 3D problem.
 
-    bash tools/geotaichi_compare.py --install /tmp/gt     # once; never a dependency
+    .venv/bin/python tools/geotaichi_compare.py --install /tmp/gt   # once; never a dependency
     .venv/bin/python tools/geotaichi_compare.py --geotaichi-python /tmp/gt/bin/python \\
         --cells 20,40 --steps 100
 
