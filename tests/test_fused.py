@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from mpmtest import COMM, all_true, read_opts_file, run_case
+from mpmtest import COMM, all_true, make_sim, read_opts_file, run_case
 from petsc4py import PETSc
+
+from petscmpm.errors import BlowUpError
 
 FIELDS = ["x", "v", "F", "stress"]
 # Sulsky's colliding disks to just after the impact (t = 2.5 s, 580 steps): the disks meet
@@ -101,3 +103,31 @@ def test_fused_g2p_updates_linear_elasticity_only_where_it_is_faster():
     assert all_true(kinds == {"plain": (True, True), "apic": (True, False),
                               "bspline2": (True, False), "neo": (True, False),
                               "tresca": (True, False)})
+
+
+@pytest.mark.parametrize("fused", ["true", "false"])
+@pytest.mark.parametrize("stretch", [3.0, 4.5, 5.5])
+def test_cpdi1_reach_check_names_the_particle_stretched_past_it(fused, stretch):
+    # Claim: a domain corner more than -mpm_cpdi_reach cells from its particle's cell stops
+    # the step with that particle's id, on the fused path (whose shortcut skips the corners'
+    # cells when |r1| + |r2| < reach h) as on the cached one.  At ppc 2 the half vectors
+    # are h/4 and the centres at 1/4 and 3/4 of a cell, so F = s I puts the corners s/4
+    # cells from the centre: reach 1 holds up to s = 5 (3/4 + 5/4 = 2), the shortcut takes
+    # s < 4; s = 4.5 passes the exact test (and the P2G's stretched-domain path: the
+    # domain is 2.25 cells wide), s = 5.5 fails it.
+    opts = {**DISKS, "mpm_shape": "cpdi1", "mpm_ppc": 2, "mpm_cpdi_reach": 1, "mpm_max_steps": 1,
+            "mpm_fused_kernels": fused, "mpm_monitor": 0}
+    sim = make_sim(opts)
+    with sim.particles.access("F", "id") as (F, ids):
+        mine = -1
+        if COMM.rank == 0 and F.shape[0]:
+            p = F.shape[0] // 2
+            F[p, 0] = F[p, 3] = stretch
+            mine = int(ids[p, 0])
+    stretched = COMM.bcast(mine)
+    if stretch < 5:
+        sim.run()
+        assert all_true(sim.summary["steps"] == 1)
+    else:
+        with pytest.raises(BlowUpError, match=f"particle id {stretched} has a domain corner"):
+            sim.run()

@@ -38,8 +38,10 @@ OPTIONS = (
 
 
 @nb.njit(cache=True, inline="always")
-def _cell(xc, lo, h, ncell):
-    xr = (xc - lo) / h
+def _cell(xc, lo, inv_h, ncell):
+    """The cell of coordinate xc (clamped to the grid) and the local coordinate in it; inv_h
+    = 1/h (a multiplication: the division made the fused CPDI1 kernels 5-10 % slower)."""
+    xr = (xc - lo) * inv_h
     b = int(math.floor(xr))
     if b < 0:
         b = 0
@@ -49,11 +51,12 @@ def _cell(xc, lo, h, ncell):
 
 
 @nb.njit(cache=True, inline="always")
-def _corner_entries_2d(cx, cy, weight, gx, gy, lo, h, ncell, gstart, gsize, idx, w, gw, k):
+def _corner_entries_2d(cx, cy, weight, gx, gy, lo, inv_h, ncell, gstart, gsize, idx, w, gw,
+                       k):
     """The 4 (corner, node) entries of one corner: w = weight N_i(x_c), grad = N_i(x_c) g.
     Returns the next entry index and the corner's cell (for the reach check)."""
-    bxc, xi = _cell(cx, lo[0], h, ncell[0])
-    byc, eta = _cell(cy, lo[1], h, ncell[1])
+    bxc, xi = _cell(cx, lo[0], inv_h, ncell[0])
+    byc, eta = _cell(cy, lo[1], inv_h, ncell[1])
     for jb in range(2):
         ny = (1.0 - eta) if jb == 0 else eta
         for ia in range(2):
@@ -68,13 +71,13 @@ def _corner_entries_2d(cx, cy, weight, gx, gy, lo, h, ncell, gstart, gsize, idx,
 
 
 @nb.njit(cache=True, inline="always")
-def _corner_entries_3d(xc, weight, g, lo, h, ncell, gstart, gsize, idx, w, gw, k, pc):
+def _corner_entries_3d(xc, weight, g, lo, inv_h, ncell, gstart, gsize, idx, w, gw, k, pc):
     """The 8 (corner, node) entries of one 3D corner ``xc`` (w = weight N_i(x_c), grad =
     N_i(x_c) g); returns the next entry index and the corner's largest cell distance from
     the particle's cell ``pc``."""
-    b0, f0 = _cell(xc[0], lo[0], h, ncell[0])
-    b1, f1 = _cell(xc[1], lo[1], h, ncell[1])
-    b2, f2 = _cell(xc[2], lo[2], h, ncell[2])
+    b0, f0 = _cell(xc[0], lo[0], inv_h, ncell[0])
+    b1, f1 = _cell(xc[1], lo[1], inv_h, ncell[1])
+    b2, f2 = _cell(xc[2], lo[2], inv_h, ncell[2])
     far = max(abs(b0 - pc[0]), abs(b1 - pc[1]), abs(b2 - pc[2]))
     for kc in range(2):
         nz = (1.0 - f2) if kc == 0 else f2
@@ -95,6 +98,7 @@ def _corner_entries_3d(xc, weight, g, lo, h, ncell, gstart, gsize, idx, w, gw, k
 @nb.njit(cache=True)
 def cpdi1_evaluate_3d(x, F, R0, lo, h, ncell, gstart, gsize, reach, idx, w, gw):
     """``cpdi1_evaluate`` for parallelepiped domains (module doc, 3D)."""
+    inv_h = 1.0 / h
     n = x.shape[0]
     bad = -1
     r = np.empty((3, 3))  # r[k] = F r_k^0 (r_k^0 the columns of R0)
@@ -116,7 +120,7 @@ def cpdi1_evaluate_3d(x, F, R0, lo, h, ncell, gstart, gsize, reach, idx, w, gw):
             cr[k, 2] = u[0] * v[1] - u[1] * v[0]
         V = 8.0 * (r[0, 0] * cr[0, 0] + r[0, 1] * cr[0, 1] + r[0, 2] * cr[0, 2])
         for a in range(3):
-            pc[a], _ = _cell(x[p, a], lo[a], h, ncell[a])
+            pc[a], _ = _cell(x[p, a], lo[a], inv_h, ncell[a])
         k = 0
         for c in range(8):
             s0 = 1.0 if c & 1 else -1.0
@@ -125,7 +129,7 @@ def cpdi1_evaluate_3d(x, F, R0, lo, h, ncell, gstart, gsize, reach, idx, w, gw):
             for a in range(3):
                 xc[a] = x[p, a] + s0 * r[0, a] + s1 * r[1, a] + s2 * r[2, a]
                 g[a] = (s0 * cr[0, a] + s1 * cr[1, a] + s2 * cr[2, a]) / V
-            k, far = _corner_entries_3d(xc, 0.125, g, lo, h, ncell, gstart, gsize, idx[p],
+            k, far = _corner_entries_3d(xc, 0.125, g, lo, inv_h, ncell, gstart, gsize, idx[p],
                                         w[p], gw[p], k, pc)
             if far > reach and bad < 0:
                 bad = p
@@ -136,6 +140,7 @@ def cpdi1_evaluate_3d(x, F, R0, lo, h, ncell, gstart, gsize, reach, idx, w, gw):
 def cpdi1_evaluate(x, F, R0, lo, h, ncell, gstart, gsize, reach, idx, w, gw):
     """Fill the (corner, node) entries; returns the first particle whose corner lies more
     than ``reach`` cells away from its own cell (outside the ghost layer), or -1."""
+    inv_h = 1.0 / h
     n, dim = x.shape
     bad = -1
     cx = np.empty((4, 2))
@@ -145,10 +150,10 @@ def cpdi1_evaluate(x, F, R0, lo, h, ncell, gstart, gsize, reach, idx, w, gw):
             r = F[p, 0] * R0[p, 0]
             V = 2.0 * r
             k = 0
-            pc, _ = _cell(x[p, 0], lo[0], h, ncell[0])
+            pc, _ = _cell(x[p, 0], lo[0], inv_h, ncell[0])
             for c in range(2):
                 xc = x[p, 0] + (r if c == 1 else -r)
-                b, xi = _cell(xc, lo[0], h, ncell[0])
+                b, xi = _cell(xc, lo[0], inv_h, ncell[0])
                 if abs(b - pc) > reach and bad < 0:
                     bad = p
                 g = (1.0 if c == 1 else -1.0) / V
@@ -175,12 +180,12 @@ def cpdi1_evaluate(x, F, R0, lo, h, ncell, gstart, gsize, reach, idx, w, gw):
             coef[1, 0], coef[1, 1] = bx, by
             coef[2, 0], coef[2, 1] = -ax, -ay
             coef[3, 0], coef[3, 1] = -bx, -by
-            pcx, _ = _cell(x[p, 0], lo[0], h, ncell[0])
-            pcy, _ = _cell(x[p, 1], lo[1], h, ncell[1])
+            pcx, _ = _cell(x[p, 0], lo[0], inv_h, ncell[0])
+            pcy, _ = _cell(x[p, 1], lo[1], inv_h, ncell[1])
             k = 0
             for c in range(4):
                 k, bxc, byc = _corner_entries_2d(cx[c, 0], cx[c, 1], 0.25, coef[c, 0],
-                                                 coef[c, 1], lo, h, ncell, gstart, gsize,
+                                                 coef[c, 1], lo, inv_h, ncell, gstart, gsize,
                                                  idx[p], w[p], gw[p], k)
                 if (abs(bxc - pcx) > reach or abs(byc - pcy) > reach) and bad < 0:
                     bad = p
@@ -292,6 +297,7 @@ def cpdi2_evaluate(x, corners, lo, h, ncell, gstart, gsize, reach, idx, w, gw):
     with |J| = J0 + J1 xi + J2 eta the (bilinear-map) Jacobian; w_a integrates the corner's
     bilinear function over the domain, the gradient is the exact boundary integral of N
     interpolated linearly along the edges.  Returns the first bad particle or -1."""
+    inv_h = 1.0 / h
     n = x.shape[0]
     bad = -1
     xs = np.empty((4, 2))
@@ -306,16 +312,16 @@ def cpdi2_evaluate(x, corners, lo, h, ncell, gstart, gsize, reach, idx, w, gw):
         V = 4.0 * J0
         if not V > 0.0 and bad < 0:
             bad = p
-        pcx, _ = _cell(x[p, 0], lo[0], h, ncell[0])
-        pcy, _ = _cell(x[p, 1], lo[1], h, ncell[1])
+        pcx, _ = _cell(x[p, 0], lo[0], inv_h, ncell[0])
+        pcy, _ = _cell(x[p, 1], lo[1], inv_h, ncell[1])
         k = 0
         for a in range(4):
             wa = 0.25 + (J1 * loc[a, 0] + J2 * loc[a, 1]) / (12.0 * J0)
             an, ap = (a + 1) % 4, (a + 3) % 4
             gx = (xs[an, 1] - xs[ap, 1]) / (2.0 * V)
             gy = (xs[ap, 0] - xs[an, 0]) / (2.0 * V)
-            k, bxc, byc = _corner_entries_2d(xs[a, 0], xs[a, 1], wa, gx, gy, lo, h, ncell,
-                                             gstart, gsize, idx[p], w[p], gw[p], k)
+            k, bxc, byc = _corner_entries_2d(xs[a, 0], xs[a, 1], wa, gx, gy, lo, inv_h,
+                                             ncell, gstart, gsize, idx[p], w[p], gw[p], k)
             if (abs(bxc - pcx) > reach or abs(byc - pcy) > reach) and bad < 0:
                 bad = p
     return bad
@@ -324,12 +330,13 @@ def cpdi2_evaluate(x, corners, lo, h, ncell, gstart, gsize, reach, idx, w, gw):
 @nb.njit(cache=True)
 def advect_corners(corners, lo, h, ncell, gstart, gsize, grid, col, scale):
     """x_a += scale * sum_i N_i(x_a) grid[i, col:col+2] for every corner (linear hats)."""
+    inv_h = 1.0 / h
     n = corners.shape[0]
     for p in range(n):
         for a in range(4):
             cx, cy = corners[p, 2 * a], corners[p, 2 * a + 1]
-            bxc, xi = _cell(cx, lo[0], h, ncell[0])
-            byc, eta = _cell(cy, lo[1], h, ncell[1])
+            bxc, xi = _cell(cx, lo[0], inv_h, ncell[0])
+            byc, eta = _cell(cy, lo[1], inv_h, ncell[1])
             ux = 0.0
             uy = 0.0
             for jb in range(2):
