@@ -189,15 +189,17 @@ def p2g_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
 
 @nb.njit(inline="always")
 def particle_update(p, x0, x1, sv0, sa0, sv1, sa1, l00, l01, l10, l11, dt, flip, x, v, L,
-                    elastic, stress0, bad, vmax, imax, bad_stress):
+                    elastic, stress0, home, bad, vmax, imax, bad_stress, away):
     """The end of a fused G2P for particle p from its interpolated v^{n+1} (sv), a (sa) and
     L: L stored, or the plane-strain linear-elastic update of ``elastic`` (lame, F, strain,
     stress) with L in registers, plus the prestress ``stress0`` (each None or a tuple or
     array, L None then: numba prunes the branch of an argument that is None at compile
     time, not of a tuple's member; a run-time test of the prestress in the loop made the
     linear G2P 1.6x slower on AMD EPYC); the FLIP/PIC blend, the position, the speed
-    check.  x, v, L and the material's per-particle arrays are flat.  Returns the updated
-    (bad, vmax^2, imax, bad_stress)."""
+    check, and the count ``away`` of new positions not strictly inside the box ``home`` =
+    (lo0, lo1, hi0, hi1) (Particles.home_box: the migration's classification skips its
+    pass when none is; NaN counts).  x, v, L and the material's per-particle arrays are
+    flat.  Returns the updated (bad, vmax^2, imax, bad_stress, away)."""
     q = 4 * p
     if elastic is not None:
         lame, F, eps, stress = elastic
@@ -229,10 +231,14 @@ def particle_update(p, x0, x1, sv0, sa0, sv1, sa1, l00, l01, l10, l11, dt, flip,
     # v <- flip (v + dt S a) + (1 - flip) S v^{n+1};  x <- x + dt S v^{n+1} (seed eq. 14)
     u0 = flip * (v[2 * p] + dt * sa0) + (1.0 - flip) * sv0
     u1 = flip * (v[2 * p + 1] + dt * sa1) + (1.0 - flip) * sv1
+    xn0 = x0 + dt * sv0
+    xn1 = x1 + dt * sv1
     v[2 * p] = u0
-    x[2 * p] = x0 + dt * sv0
+    x[2 * p] = xn0
     v[2 * p + 1] = u1
-    x[2 * p + 1] = x1 + dt * sv1
+    x[2 * p + 1] = xn1
+    inside = (home[0] < xn0) & (xn0 < home[2]) & (home[1] < xn1) & (xn1 < home[3])
+    away += 1 - int(inside)  # branch-free (the reference counts: particle_loads)
     s = u0 * u0 + u1 * u1
     if not np.isfinite(s):
         if bad < 0:
@@ -240,7 +246,7 @@ def particle_update(p, x0, x1, sv0, sa0, sv1, sa1, l00, l01, l10, l11, dt, flip,
     elif s > vmax:
         vmax = s
         imax = p
-    return bad, vmax, imax, bad_stress
+    return bad, vmax, imax, bad_stress, away
 
 
 @nb.njit(inline="always")
@@ -281,14 +287,15 @@ def _store_stress(stress, stress0, p, s00, s01, s10, s11, bad_stress):
 
 @nb.njit(inline="always")
 def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L,
-           B, elastic, stress0):
+           B, elastic, stress0, home):
     """transfer.apic_b (``B`` not None), transfer.g2p_blend with L and explicit.speed_check
     in one pass, the weights evaluated on the way.  ``grid``: ``gw`` >= 4 values a node,
     [v^{n+1}, a, ...].  With ``elastic`` (particle_update) L stays in registers and the
     linear-elastic update (materials.linear_elastic's operations in its order) and the
     stress's finiteness check follow in the same pass.  Every per-particle and
     per-node array is flat (module docstring).  Returns (first non-finite particle or -1,
-    max |v_p|, its particle, first particle with a non-finite stress or -1)."""
+    max |v_p|, its particle, first particle with a non-finite stress or -1, the new
+    positions not strictly inside the box ``home``: particle_update)."""
     n = x.shape[0] // 2
     inv_h = 1.0 / h
     lo0 = lo[0]
@@ -305,6 +312,7 @@ def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, 
     bad_stress = -1
     vmax = 0.0
     imax = 0
+    away = 0
     for p in range(n):
         r = 0 if shared else p
         bx, by, inside = _weights(w1d, npd, fold, x[2 * p], x[2 * p + 1], lo0, lo1, inv_h,
@@ -347,10 +355,10 @@ def g2p_2d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, 
             B[4 * p + 1] = b01
             B[4 * p + 2] = b10
             B[4 * p + 3] = b11
-        bad, vmax, imax, bad_stress = particle_update(
+        bad, vmax, imax, bad_stress, away = particle_update(
             p, x0, x1, sv0, sa0, sv1, sa1, l00, l01, l10, l11, dt, flip, x, v, L, elastic,
-            stress0, bad, vmax, imax, bad_stress)
-    return bad, np.sqrt(vmax), imax, bad_stress
+            stress0, home, bad, vmax, imax, bad_stress, away)
+    return bad, np.sqrt(vmax), imax, bad_stress, away
 
 
 # ---------------------------------------------------------------- per-shape wrappers
@@ -370,9 +378,9 @@ def p2g_linear(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_ki
 
 @nb.njit(cache=True)
 def g2p_linear(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
-               stress0):
+               stress0, home):
     return g2p_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, grid, gw,
-                  dt, flip, v, L, B, elastic, stress0)
+                  dt, flip, v, L, B, elastic, stress0, home)
 
 
 @nb.njit(cache=True)
@@ -384,9 +392,9 @@ def p2g_ugimp(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kin
 
 @nb.njit(cache=True)
 def g2p_ugimp(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
-              stress0):
+              stress0, home):
     return g2p_2d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, gw,
-                  dt, flip, v, L, B, elastic, stress0)
+                  dt, flip, v, L, B, elastic, stress0, home)
 
 
 @nb.njit(cache=True)
@@ -398,9 +406,9 @@ def p2g_cpgimp(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_ki
 
 @nb.njit(cache=True)
 def g2p_cpgimp(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
-               stress0):
+               stress0, home):
     return g2p_2d(cpgimp_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, gw,
-                  dt, flip, v, L, B, elastic, stress0)
+                  dt, flip, v, L, B, elastic, stress0, home)
 
 
 @nb.njit(cache=True)
@@ -412,9 +420,9 @@ def p2g_bspline2(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_
 
 @nb.njit(cache=True)
 def g2p_bspline2(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
-                 stress0):
+                 stress0, home):
     return g2p_2d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, gw,
-                  dt, flip, v, L, B, elastic, stress0)
+                  dt, flip, v, L, B, elastic, stress0, home)
 
 
 @nb.njit(cache=True)
@@ -426,9 +434,9 @@ def p2g_bspline3(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_
 
 @nb.njit(cache=True)
 def g2p_bspline3(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
-                 stress0):
+                 stress0, home):
     return g2p_2d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, gw,
-                  dt, flip, v, L, B, elastic, stress0)
+                  dt, flip, v, L, B, elastic, stress0, home)
 
 
 def kernels(shape_name, affine):

@@ -179,12 +179,13 @@ def p2g_3d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, mass, v, affin
 
 @nb.njit(inline="always")
 def g2p_3d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L,
-           B, elastic, stress0):
+           B, elastic, stress0, home):
     """transfer.g2p_blend with L_p and explicit.speed_check in one pass in 3D, the weights
     evaluated on the way, and transfer.apic_b's B_p unless ``B`` is None; ``grid``:
     ``gw`` >= 6 values a node, [v^{n+1}, a, ...].  ``elastic`` and ``stress0`` are None
-    (the material runs after the pass on the stored L_p).  Returns (first
-    non-finite particle or -1, max |v_p|, its particle, -1)."""
+    (the material runs after the pass on the stored L_p); ``home`` = (lo0, lo1, lo2, hi0,
+    hi1, hi2) as in fused.particle_update.  Returns (first non-finite particle or -1,
+    max |v_p|, its particle, -1, the new positions not strictly inside ``home``)."""
     n = x.shape[0] // 3
     inv_h = 1.0 / h
     lo0, lo1, lo2 = lo[0], lo[1], lo[2]
@@ -197,6 +198,7 @@ def g2p_3d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, 
     bad = -1
     vmax = 0.0
     imax = 0
+    away = 0
     for p in range(n):
         r = 0 if shared else p
         x0, x1, x2 = x[3 * p], x[3 * p + 1], x[3 * p + 2]
@@ -263,9 +265,15 @@ def g2p_3d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, 
         u1 = flip * (v[3 * p + 1] + dt * sa1) + (1.0 - flip) * sv1
         u2 = flip * (v[3 * p + 2] + dt * sa2) + (1.0 - flip) * sv2
         v[3 * p], v[3 * p + 1], v[3 * p + 2] = u0, u1, u2
-        x[3 * p] = x0 + dt * sv0
-        x[3 * p + 1] = x1 + dt * sv1
-        x[3 * p + 2] = x2 + dt * sv2
+        xn0 = x0 + dt * sv0
+        xn1 = x1 + dt * sv1
+        xn2 = x2 + dt * sv2
+        x[3 * p] = xn0
+        x[3 * p + 1] = xn1
+        x[3 * p + 2] = xn2
+        inside = ((home[0] < xn0) & (xn0 < home[3]) & (home[1] < xn1) & (xn1 < home[4])
+                  & (home[2] < xn2) & (xn2 < home[5]))
+        away += 1 - int(inside)
         s = u0 * u0 + u1 * u1 + u2 * u2
         if not np.isfinite(s):
             if bad < 0:
@@ -273,7 +281,7 @@ def g2p_3d(w1d, npd, fold, x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, 
         elif s > vmax:
             vmax = s
             imax = p
-    return bad, np.sqrt(vmax), imax, -1
+    return bad, np.sqrt(vmax), imax, -1, away
 
 
 # ---------------------------------------------------------------- per-shape wrappers
@@ -287,9 +295,9 @@ def p2g_linear(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_ki
 
 @nb.njit(cache=True)
 def g2p_linear(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
-               stress0):
+               stress0, home):
     return g2p_3d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, grid, gw,
-                  dt, flip, v, L, B, elastic, stress0)
+                  dt, flip, v, L, B, elastic, stress0, home)
 
 
 @nb.njit(cache=True)
@@ -301,9 +309,9 @@ def p2g_ugimp(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_kin
 
 @nb.njit(cache=True)
 def g2p_ugimp(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
-              stress0):
+              stress0, home):
     return g2p_3d(gimp_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, gw,
-                  dt, flip, v, L, B, elastic, stress0)
+                  dt, flip, v, L, B, elastic, stress0, home)
 
 
 @nb.njit(cache=True)
@@ -315,9 +323,9 @@ def p2g_bspline2(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_
 
 @nb.njit(cache=True)
 def g2p_bspline2(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
-                 stress0):
+                 stress0, home):
     return g2p_3d(bspline2_1d, 3, True, x, lo, h, ncell, gstart, gsize, param, grid, gw,
-                  dt, flip, v, L, B, elastic, stress0)
+                  dt, flip, v, L, B, elastic, stress0, home)
 
 
 @nb.njit(cache=True)
@@ -329,9 +337,9 @@ def p2g_bspline3(x, lo, h, ncell, gstart, gsize, param, mass, v, affine, affine_
 
 @nb.njit(cache=True)
 def g2p_bspline3(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
-                 stress0):
+                 stress0, home):
     return g2p_3d(bspline3_1d, 4, True, x, lo, h, ncell, gstart, gsize, param, grid, gw,
-                  dt, flip, v, L, B, elastic, stress0)
+                  dt, flip, v, L, B, elastic, stress0, home)
 
 
 def kernels(shape_name):

@@ -234,11 +234,11 @@ def _corner_fields(grid, c, gw, d, gs0, gs1, gx):
 
 @nb.njit(cache=True)
 def g2p_cpdi1(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
-              stress0):
+              stress0, home):
     """fused.g2p_2d with the CPDI1 weights, from the grid fields at the four corners
     (module doc): the FLIP/PIC blend, L_p and the speed check in one pass (no B_p, no
     material: those runs keep the cache).  Returns (first non-finite particle or -1,
-    max |v_p|, its particle, -1)."""
+    max |v_p|, its particle, -1, the new positions outside ``home``: fused.particle_update)."""
     if B is not None or elastic is not None:
         raise ValueError("fused_cpdi.g2p_cpdi1: APIC or an in-pass material takes the cache")
     n = x.shape[0] // 2
@@ -255,6 +255,7 @@ def g2p_cpdi1(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B
     bad_stress = -1
     vmax = 0.0
     imax = 0
+    away = 0
     for p in range(n):
         r1x = param[p, 0]
         r1y = param[p, 1]
@@ -279,8 +280,8 @@ def g2p_cpdi1(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B
         d1 = e0[1] - e2[1]
         f0 = e1[0] - e3[0]
         f1 = e1[1] - e3[1]
-        bad, vmax, imax, bad_stress = particle_update(
+        bad, vmax, imax, bad_stress, away = particle_update(
             p, x0, x1, sv0, sa0, sv1, sa1, d0 * ax + f0 * bx, d0 * ay + f0 * by,
-            d1 * ax + f1 * bx, d1 * ay + f1 * by, dt, flip, x, v, L, elastic, stress0, bad,
-            vmax, imax, bad_stress)
-    return bad, np.sqrt(vmax), imax, bad_stress
+            d1 * ax + f1 * bx, d1 * ay + f1 * by, dt, flip, x, v, L, elastic, stress0, home,
+            bad, vmax, imax, bad_stress, away)
+    return bad, np.sqrt(vmax), imax, bad_stress, away

@@ -96,12 +96,12 @@ def _gather(grid, k, wgt, g0, g1, acc):
 
 @nb.njit(cache=True)
 def g2p_linear(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, B, elastic,
-               stress0):
+               stress0, home):
     """fused.g2p_2d for the linear hat: velocity, position, L or the material update (flat
     arrays); with APIC's B_p (``B`` not None) the generic kernel."""
     if B is not None:
         return g2p_2d(linear_1d, 2, False, x, lo, h, ncell, gstart, gsize, param, grid, gw,
-                      dt, flip, v, L, B, elastic, stress0)
+                      dt, flip, v, L, B, elastic, stress0, home)
     n = x.shape[0] // 2
     inv_h = 1.0 / h
     lo0 = lo[0]
@@ -111,6 +111,7 @@ def g2p_linear(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, 
     bad_stress = -1
     vmax = 0.0
     imax = 0
+    away = 0
     for p in range(n):
         x0 = x[2 * p]
         x1 = x[2 * p + 1]
@@ -127,7 +128,7 @@ def g2p_linear(x, lo, h, ncell, gstart, gsize, param, grid, gw, dt, flip, v, L, 
         acc = _gather(grid, k, wx0 * wy1, -1.0 * wy1 * inv_h, wx0 * 1.0 * inv_h, acc)
         acc = _gather(grid, k + gw, wx1 * wy1, 1.0 * wy1 * inv_h, wx1 * 1.0 * inv_h, acc)
         sv0, sa0, sv1, sa1, l00, l01, l10, l11 = acc
-        bad, vmax, imax, bad_stress = particle_update(
+        bad, vmax, imax, bad_stress, away = particle_update(
             p, x0, x1, sv0, sa0, sv1, sa1, l00, l01, l10, l11, dt, flip, x, v, L, elastic,
-            stress0, bad, vmax, imax, bad_stress)
-    return bad, np.sqrt(vmax), imax, bad_stress
+            stress0, home, bad, vmax, imax, bad_stress, away)
+    return bad, np.sqrt(vmax), imax, bad_stress, away

@@ -52,6 +52,8 @@ class Particles:
         self.deleted = 0  # particles removed by the 'delete' outside-grid policy, all ranks
         self._owner = None  # scratch: owner rank per particle (classify)
         self._nmove = None  # particles to send, valid from handle_outside until migrate
+        self._moves = None  # classify's owner array (None: all this rank's) for migrate
+        self._home = -1  # local size when a G2P found every new position at home (home_box)
         # scenes of several bodies keep each rank's particles grouped by the integer field
         # 'body' (materials then work on contiguous ranges): see group_by_body
         self.nbodies = 0
@@ -177,23 +179,47 @@ class Particles:
         return total, (None if domains is None else domains[mine])
 
     # ------------------------------------------------------------ migration
+    def home_box(self, grid):
+        """(lo_0 .., hi_0 ..) of this rank's owned cells shrunk by 1e-9 h (far more than the
+        rounding of (x - lo) / h): a particle strictly inside is this rank's, inside the
+        grid (``_classify``; the fused G2P kernels count the new positions outside it)."""
+        start, end = grid.owned_cells()
+        margin = 1e-9 * grid.h
+        return (grid.lo + start * grid.h + margin, grid.lo + end * grid.h - margin)
+
+    def positions_at_home(self, away):
+        """A G2P that moved the particles found ``away`` new positions outside
+        ``home_box``: with none, the next classification (the step's migration) is known
+        without its pass over the positions.  Any other change of x must not follow."""
+        self._home = self.local_size if away == 0 else -1
+
+    def forget_classification(self):
+        """The particles changed (removed, read back): classify them again."""
+        self._nmove = self._moves = None
+        self._home = -1
+
     def classify(self, grid):
         """Owner rank of every local particle (-1 outside the grid), the number outside
-        and the number that must move to another rank (one numba pass)."""
+        and the number that must move to another rank (one numba pass; none after a G2P
+        that found every particle at home: ``positions_at_home``).  The owner array is
+        None when every particle is this rank's."""
         n = self.local_size
+        if self._home == n:
+            self._home = -1
+            return None, 0, 0
+        self._home = -1
         if self._owner is None or self._owner.shape[0] < n:
             self._owner = np.empty(int(n * 1.25) + 16, dtype=np.int64)
         owner = self._owner[:n]
         with self.access(self.position_field) as x:
             if self.comm.getSize() == 1:  # one owner: only the box test
-                return owner, _classify_serial(x, grid.lo, grid.hi, owner), 0
-            start, end = grid.owned_cells()
-            margin = 1e-9 * grid.h
+                nout = _classify_serial(x, grid.lo, grid.hi, owner)
+                return (owner if nout else None), nout, 0
+            olo, ohi = self.home_box(grid)
             nout, nmove = _classify(x, grid.lo, grid.hi, grid.h,
                                     np.asarray(grid.ncells, dtype=np.int64),
-                                    grid.cell_rank_offset, self.comm.getRank(),
-                                    grid.lo + start * grid.h + margin,
-                                    grid.lo + end * grid.h - margin, owner)
+                                    grid.cell_rank_offset, self.comm.getRank(), olo, ohi,
+                                    owner)
         return owner, nout, nmove
 
     def handle_outside(self, grid, policy, step, time):
@@ -201,11 +227,12 @@ class Particles:
         'delete' removes the particles and counts them.  Collective."""
         mpi = self.comm.tompi4py()
         owner, nout_local, self._nmove = self.classify(grid)
+        self._moves = owner
         nout = mpi.allreduce(nout_local) if mpi.size > 1 else nout_local
         if nout == 0:
             return 0
         with self.access("x", "id") as (x, ids):
-            out = np.flatnonzero(owner < 0)
+            out = np.flatnonzero(owner < 0) if owner is not None else np.zeros(0, np.int64)
             first = int(ids[out, 0].min()) if out.size else np.iinfo(np.int64).max
             pos = x[out[np.argmin(ids[out, 0])]].tolist() if out.size else None
         if policy == "stop":
@@ -222,7 +249,7 @@ class Particles:
         """Remove this rank's particles at the local indices ``rows`` (not collective)."""
         for p in np.sort(np.asarray(rows, dtype=np.int64))[::-1]:
             self.swarm.removePointAtIndex(int(p))
-        self._nmove = None
+        self.forget_classification()
         if len(rows):
             self.group_by_body()
 
@@ -237,13 +264,13 @@ class Particles:
             if nout:
                 raise ValueError("migrate() called with particles outside the grid")
         else:
-            owner, moving = self._owner[: self.local_size], self._nmove
-        self._nmove = None
+            owner, moving = self._moves, self._nmove
+        self._nmove = self._moves = None
         if self.comm.tompi4py().allreduce(moving) == 0:
             return 0
         rank = self.swarm.getField("DMSwarm_rank")
         try:
-            rank.reshape(-1)[:] = owner
+            rank.reshape(-1)[:] = self.comm.getRank() if owner is None else owner
         finally:
             self.swarm.restoreField("DMSwarm_rank")
         self.swarm.migrate(remove_sent_points=True)

@@ -9,6 +9,8 @@ import pytest
 from mpmtest import COMM, PYTHON, all_true, make_sim, read_opts_file, run_case, run_child
 from petsc4py import PETSc
 
+from petscmpm.errors import UserError
+
 
 @pytest.mark.parametrize("dim", ["1", "2"])
 def test_particles_crossing_two_rank_boundaries_on_3_ranks_are_kept(dim):
@@ -135,3 +137,40 @@ def test_the_owned_box_shortcut_gives_the_owners_of_the_cell_division(opts):
                    g.hi + 1.0, g.lo - 1.0, slow)  # an empty box: every particle divides
     home = float(np.mean(fast == COMM.rank))
     assert all_true(rf == rs and np.array_equal(fast, slow) and 0.2 < home < 0.8), (rf, rs)
+
+
+@pytest.mark.parametrize("fused", ["true", "false"])
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_a_particle_thrown_out_of_the_grid_is_caught_after_a_fused_g2p(fused, ranks):
+    # Claim: the fused G2P counts the new positions outside the rank's home box, and the
+    # migration's classification skips its pass only when that count is 0: a particle
+    # thrown out of the grid in one step (Sulsky's disks, the rightmost particle put 0.1 h
+    # from the right edge at 5 m/s, within the CFL limit: it leaves in the second 4.3 ms
+    # step) still stops the run naming it, on 1 and 2 ranks, fused or not (exact id).
+    comm = None if ranks == 2 else PETSc.COMM_SELF
+    if ranks == 1 and COMM.rank == 1:
+        return
+    opts = {**read_opts_file("colliding_disks.opts"), "mpm_outside": "stop",
+            "mpm_fused_kernels": fused, "mpm_monitor": 0, "mpm_max_steps": 3}
+    sim = make_sim(opts, comm=comm)
+    mpi = COMM if ranks == 2 else PETSc.COMM_SELF.tompi4py()
+    with sim.particles.access("x", "v", "id") as (x, v, ids):
+        best = (float(x[:, 0].max()), int(ids[np.argmax(x[:, 0]), 0])) if x.shape[0] \
+            else (-1.0, -1)
+        thrown = max(mpi.allgather(best))[1]
+        mine = np.flatnonzero(ids[:, 0] == thrown)
+        x[mine, 0] = sim.grid.hi[0] - 0.1 * sim.grid.h
+        v[mine, 0] = 5.0
+    with pytest.raises(UserError, match=f"particle id {thrown} left the grid at step 2,"):
+        sim.run()
+
+
+def test_fused_and_cached_runs_migrate_the_same_particles():
+    # Claim: the skipped classification passes leave the migrations as they were: the
+    # colliding disks through the impact on 2 ranks (t = 2 s, 1158 steps: the disks meet
+    # on the rank boundary) migrate the same number of particles fused and cached
+    # (exact), and a nonzero one.
+    counts = [run_case({**read_opts_file("colliding_disks.opts"), "mpm_final_time": 2.0,
+                        "mpm_monitor": 0, "mpm_fused_kernels": f}).migrated
+              for f in ("true", "false")]
+    assert all_true(counts[0] == counts[1] > 0), counts

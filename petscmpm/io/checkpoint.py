@@ -297,7 +297,7 @@ def restore(sim, state):
             else:
                 a[:] = 0
                 missing.append(name)
-    parts._nmove = None
+    parts.forget_classification()
     if parts.nbodies:
         parts.group_by_body()
     scalars = None

@@ -549,10 +549,12 @@ class ExplicitStepper:
             f = {k: fused.flat(a) for k, a in zip(names, views, strict=True)}  # flat arrays
             elastic = (lame, f["F"], f["strain"], f["stress"]) if mat else None
             prestress = fused.flat(s0) if mat is not None and s0.shape[0] else None
-            bad, vmax, imax, bad_stress = g2p(
+            home = tuple(float(c) for c in np.concatenate(parts.home_box(grid)))
+            bad, vmax, imax, bad_stress, away = g2p(
                 f["x"], grid.lo, grid.h, grid.ncells_array, grid.ghost_start,
                 grid.ghost_size, param, fused.flat(loc), loc.shape[1], dt, self.flip, f["v"],
-                None if L is None else fused.flat(L), f.get("B"), elastic, prestress)
+                None if L is None else fused.flat(L), f.get("B"), elastic, prestress, home)
+        parts.positions_at_home(away)  # the migration's classification then has no pass
         if mat is None:
             with timer("Material"):
                 self._stress_update(sim, None, loc, 0, dt, have_l=True)
