@@ -18,7 +18,10 @@ count and the table gives petscmpm's per-core rate over the C kernel's faster ru
 for R > 1 ranks the C kernel's own efficiency: R copies at once with N/R particles each
 (their mean rate over the 1-copy rate at N: the ceiling the shared memory system puts on
 a perfectly parallel step).  ``--best-of N`` runs every rank count N times, alternating,
-and keeps the fastest of each (efficiencies on a noisy shared machine).
+and keeps the fastest of each (efficiencies on a noisy shared machine).  Runs of several
+ranks that fit the cores pin each rank to a core (``mpiexec -bind-to core``), and the C
+copies alike: unpinned, the two ranks' per-rank G2P times differed by up to 35 % on this
+2-core machine (docs/performance.md, "Session 19").
 """
 
 from __future__ import annotations
@@ -61,7 +64,8 @@ BLOCK_OPTS = {2: "options/bench_block.opts", 3: "options/bench_block_3d.opts"}
 def run(h, shape, ranks, steps, opts="options/bench_block.opts", extra=()):
     with tempfile.TemporaryDirectory() as tmp:
         summ = os.path.join(tmp, "s.json")
-        cmd = ["mpiexec", "-n", str(ranks), sys.executable, "-m", "petscmpm", "-options_file",
+        cmd = ["mpiexec", *refkernel.binding(ranks), "-n", str(ranks), sys.executable, "-m",
+               "petscmpm", "-options_file",
                opts, "-mpm_h", repr(h), "-mpm_shape", shape, "-mpm_max_steps", str(steps),
                "-mpm_summary", summ, *extra]
         p = subprocess.run(cmd, capture_output=True, text=True)

@@ -80,6 +80,12 @@ def run(name, ng, steps) -> tuple[int, float]:
     return run_concurrent(name, ng, steps, 1)
 
 
+def binding(ranks) -> list[str]:
+    """mpiexec's arguments that pin each of ``ranks`` ranks to a core (MPICH's hydra), when
+    there are several and they fit the cores; else none."""
+    return ["-bind-to", "core"] if 1 < ranks <= (os.cpu_count() or 1) else []
+
+
 def run_concurrent(name, ng, steps, copies) -> tuple[int, float]:
     """``copies`` serial runs at once (one per core, as MPI ranks would run): (particles of
     one, the mean of their particle-steps per second).  Two copies of the same-work C
@@ -87,8 +93,13 @@ def run_concurrent(name, ng, steps, copies) -> tuple[int, float]:
     2-rank step can keep of the 1-rank rate (shared memory bandwidth and L3)."""
     exe = build(name)
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cores = os.cpu_count() or 1
+    pin = copies > 1 and copies <= cores  # one core each, as binding() pins the ranks
     procs = [subprocess.Popen([str(exe), str(ng), str(steps)], stdout=subprocess.PIPE,
-                              text=True, env=env) for _ in range(copies)]
+                              text=True, env=env,
+                              preexec_fn=(lambda c=c: os.sched_setaffinity(0, {c})) if pin
+                              else None)
+             for c in range(copies)]
     outs = [p.communicate()[0] for p in procs]
     rates, count = [], 0
     for p, out in zip(procs, outs, strict=True):
