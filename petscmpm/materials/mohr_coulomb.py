@@ -492,10 +492,13 @@ def return_tangent_3d(trial, lam, mu, c, sphi, cphi, spsi, T, stress, tangent, p
     return dxi
 
 
-@nb.njit(cache=True)
-def _trial_implicit_3d(H, lame, prm, stress_n, xi_n, stress, xi, tangent):
-    """3D small-strain trial sigma^n + C : sym(H), the principal return and its consistent
-    tangent (``return_tangent_3d``), the softening lagged as in plane strain."""
+@nb.njit(inline="always")
+def principal_trial_3d(law, H, lame, prm, stress_n, xi_n, stress, xi, tangent):
+    """The implicit 3D trial of the principal-surface models: the small-strain trial
+    sigma^n + C : sym(H), the principal return and its consistent tangent
+    (``return_tangent_3d``) with the strength ``law(prm, q, xi^n)`` = (c, sin phi, cos phi,
+    sin psi, tension), the softening lagged as in plane strain.  Inlined into each model's
+    cached kernel (the law a compile-time constant, as the 1D kernels of petscmpm.fused)."""
     trial = np.empty(9)
     A, V, Ds, Dp = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     s, sout, pout = np.empty(3), np.empty(3), np.empty(3)
@@ -504,10 +507,22 @@ def _trial_implicit_3d(H, lame, prm, stress_n, xi_n, stress, xi, tangent):
         lam, mu = lame[q, 0], lame[q, 1]
         q = row(prm, p)
         small_strain_trial_3d(H, lam, mu, stress_n, p, trial)
-        c_, sp, cp = strength(prm, q, xi_n[p, 0])
-        xi[p, 0] = xi_n[p, 0] + return_tangent_3d(trial, lam, mu, c_, sp, cp, prm[q, 3],
-                                                  prm[q, 4], stress, tangent, p, A, V, s,
-                                                  sout, Ds, Dp, pout)
+        c_, sp, cp, spsi, tension = law(prm, q, xi_n[p, 0])
+        xi[p, 0] = xi_n[p, 0] + return_tangent_3d(trial, lam, mu, c_, sp, cp, spsi, tension,
+                                                  stress, tangent, p, A, V, s, sout, Ds, Dp,
+                                                  pout)
+
+
+@nb.njit(inline="always")
+def _strength_3d(prm, q, xi):
+    """``strength`` with sin psi and the tension cut-off (principal_trial_3d's law)."""
+    c_, sp, cp = strength(prm, q, xi)
+    return c_, sp, cp, prm[q, 3], prm[q, 4]
+
+
+@nb.njit(cache=True)
+def _trial_implicit_3d(H, lame, prm, stress_n, xi_n, stress, xi, tangent):
+    principal_trial_3d(_strength_3d, H, lame, prm, stress_n, xi_n, stress, xi, tangent)
 
 
 class MohrCoulomb(PlanePlastic):

@@ -103,36 +103,38 @@ class PlanePlastic(ElasticBase):
             return elastic_energy(v0, s, szz, lame)
 
     # ------------------------------------------------------------- implicit
+    def _committed(self):
+        """(particle field, implicit state key) of what a load step commits; plane strain
+        adds the out-of-plane stress (3D carries it in the stress)."""
+        out = [("F", "F"), ("stress", "stress"), ("plastic_shear_strain", "xi")]
+        return out + ([("stress_zz", "szz")] if self.dim == 2 else [])
+
     def trial(self, particles, H, state):
         n = H.shape[0]
-        if self.dim == 3:  # the full 3D stress, tangent (n, 81)
-            if state.get("plastic_n") != n:
-                state.update(plastic_n=n, xi=np.zeros((n, 1)), tangent=np.zeros((n, 81)))
-            with particles.access("F", "stress", "plastic_shear_strain") as (F, s, xi):
-                ik.trial_kinematics(H, F, state["F"])
-                with self.lame(particles) as lame, self.parameters(particles) as prm:
-                    self.trial_kernel_3d(H, lame, prm, s, xi, state["stress"], state["xi"],
-                                         state["tangent"])
-            return
-        if state.get("plastic_n") != n:
-            state.update(plastic_n=n, szz=np.zeros((n, 1)), xi=np.zeros((n, 1)),
-                         tangent=np.zeros((n, 16)))
-        with particles.access("F", "stress", "stress_zz", "plastic_shear_strain") as (
-                F, s, szz, xi):
-            ik.trial_kinematics(H, F, state["F"])
-            with self.lame(particles) as lame, self.parameters(particles) as prm:
-                self.trial_kernel(H, lame, prm, s, szz, xi, state["stress"], state["szz"],
+        if state.get("plastic_n") != n:  # the tangent (n, dim^4)
+            state.update(plastic_n=n, xi=np.zeros((n, 1)), tangent=np.zeros((n, self.dim**4)),
+                         **({"szz": np.zeros((n, 1))} if self.dim == 2 else {}))
+        names = [f for f, _ in self._committed()]
+        with particles.access(*names) as arrays, self.lame(particles) as lame, \
+                self.parameters(particles) as prm:
+            f = dict(zip(names, arrays, strict=True))
+            ik.trial_kinematics(H, f["F"], state["F"])
+            if self.dim == 3:
+                self.trial_kernel_3d(H, lame, prm, f["stress"], f["plastic_shear_strain"],
+                                     state["stress"], state["xi"], state["tangent"])
+            else:
+                self.trial_kernel(H, lame, prm, f["stress"], f["stress_zz"],
+                                  f["plastic_shear_strain"], state["stress"], state["szz"],
                                   state["xi"], state["tangent"])
 
     def tangent(self, particles, H, state, out):
         out[:] = state["tangent"]
 
     def commit(self, particles, state):
-        if self.dim == 3:
-            with particles.access("F", "stress", "plastic_shear_strain") as (F, s, xi):
-                F[:] = state["F"]
-                s[:] = state["stress"]
-                xi[:] = state["xi"]
+        pairs = self._committed()
+        with particles.access(*[f for f, _ in pairs]) as arrays:
+            for a, (_, key) in zip(arrays, pairs, strict=True):
+                a[:] = state[key]
             return
         with particles.access("F", "stress", "stress_zz", "plastic_shear_strain") as (
                 F, s, szz, xi):

@@ -38,10 +38,9 @@ from petscmpm.materials.mohr_coulomb import (
     jaumann_trial_3d,
     mc_return,
     principal_return_3d,
+    principal_trial_3d,
     return_tangent,
-    return_tangent_3d,
     small_strain_trial,
-    small_strain_trial_3d,
 )
 from petscmpm.materials.plane_plastic import PlanePlastic
 from petscmpm.options import Option
@@ -531,18 +530,12 @@ def _trial_implicit_principal(H, lame, prm, stress_n, szz_n, xi_n, stress, szz, 
 
 @nb.njit(cache=True)
 def _trial_implicit_3d(H, lame, prm, stress_n, xi_n, stress, xi, tangent):
-    """``_trial_implicit_principal`` in 3D: the small-strain trial, the principal return
-    with c = s_u(xi^n), phi = psi = 0 and its consistent tangent
-    (mohr_coulomb.return_tangent_3d)."""
-    trial = np.empty(9)
-    A, V, Ds, Dp = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
-    s, sout, pout = np.empty(3), np.empty(3), np.empty(3)
-    for p in range(H.shape[0]):
-        q = row(lame, p)
-        lam, mu = lame[q, 0], lame[q, 1]
-        q = row(prm, p)
-        small_strain_trial_3d(H, lam, mu, stress_n, p, trial)
-        su = prm[q, 0] * _softening(xi_n[p, 0], prm[q, 3], prm[q, 4])[0]
-        xi[p, 0] = xi_n[p, 0] + return_tangent_3d(trial, lam, mu, su, 0.0, 1.0, 0.0, np.inf,
-                                                  stress, tangent, p, A, V, s, sout, Ds, Dp,
-                                                  pout)
+    """``_trial_implicit_principal`` in 3D: mohr_coulomb.principal_trial_3d with
+    c = s_u(xi^n), phi = psi = 0 and no tension cut-off."""
+    principal_trial_3d(_su_law, H, lame, prm, stress_n, xi_n, stress, xi, tangent)
+
+
+@nb.njit(inline="always")
+def _su_law(prm, q, xi):
+    """The principal_trial_3d strength of Tresca: (s_u(xi), sin 0, cos 0, sin 0, inf)."""
+    return prm[q, 0] * _softening(xi, prm[q, 3], prm[q, 4])[0], 0.0, 1.0, 0.0, np.inf

@@ -236,6 +236,11 @@ class ImplicitStepper:
         self._work = da.createGlobalVec()
         self.J = da.createMat()
         self.J.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+        # the rigid-body modes of the nodal displacements (3 in 2D, 6 in 3D, from the grid's
+        # coordinates): the near-null space of elasticity that GAMG builds its coarse spaces
+        # from (PETSc manual, PCGAMG): Krylov iterations 205 -> 166 on the 2D column, 348 ->
+        # 256 on the 3D cut, the same answers to 1e-13 (docs/performance.md, session 19)
+        self.J.setNearNullSpace(PETSc.NullSpace().createRigidBody(da.getCoordinates()))
         self.snes = PETSc.SNES().create(comm=grid.comm)
         self.snes.setFunction(self._function, self.r)
         self.snes.setJacobian(self._jacobian, self.J, self.J)
