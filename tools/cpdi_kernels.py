@@ -36,7 +36,19 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=15)
     ap.add_argument("--modules", default="petscmpm.fused_cpdi")
     a = ap.parse_args(argv)
-    mods = [importlib.import_module(m) for m in a.modules.split(",")]
+    mods = []
+    for m in a.modules.split(","):
+        try:
+            mods.append(importlib.import_module(m))
+        except ImportError as err:
+            raise SystemExit(f"option --modules: value {m!r} is not allowed; no importable "
+                             f"module ({err}): give module names on PYTHONPATH") from None
+        if not all(hasattr(mods[-1], k) for k in ("p2g_cpdi1", "g2p_cpdi1")):
+            raise SystemExit(f"option --modules: value {m!r} is not allowed; it has no "
+                             "p2g_cpdi1 and g2p_cpdi1 kernels")
+    if a.h <= 0 or a.repeat < 1:
+        raise SystemExit(f"options --h {a.h} / --repeat {a.repeat}: not allowed; a positive "
+                         "cell size and at least one call")
     opts = {**read_opts_file("bench_block.opts"), "mpm_h": a.h, "mpm_shape": "cpdi1",
             "mpm_max_steps": 3, "mpm_monitor": 0}
     sim = make_sim(opts)
